@@ -171,7 +171,7 @@ def _advice(n_needed, k_needed):
     if math.isfinite(k_needed):
         parts.append(f"or use a reference with k = sigma/sigma_ref >= {k_needed:.3g}")
     else:
-        parts.append("and no reference with this eps_ref suffices: a better-calibrated reference is needed")
+        parts.append("(at this n no reference with this eps_ref suffices, however small its sigma_ref)")
     return " ".join(parts)
 
 

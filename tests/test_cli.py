@@ -1,0 +1,94 @@
+"""The command line: JSON keys the users' scripts depend on, one-line errors, exit codes."""
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+from headcheck import cli, method
+from headcheck.reference import Reference
+
+
+def run(args, capsys):
+    code = cli.main(args)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_estimate_json_keys_and_values(capsys):
+    code, out, err = run(["estimate", "--n", "10000", "--var", "1.3", "--sigma-ref", "0.5",
+                          "--eps-ref", "0.05", "--sigma-max", "1.2", "--mean", "0.1", "--json"], capsys)
+    assert code == 0 and err == ""
+    d = json.loads(out)
+    for key in ("sigma", "sigma_sd", "eps", "bounds", "variance_decision", "verdict"):
+        assert key in d
+    # the same numbers as the paper's formulas (10), (12), (17) computed here independently
+    sigma = math.sqrt(1.3 - 0.25)
+    dvar = 4 * 0.05**2 * 0.5**4
+    sd = math.sqrt(1.3 / (4 * (1 - 0.25 / 1.3)) * (2 / 10000 + dvar / 1.3**2))
+    assert d["sigma"] == pytest.approx(sigma, rel=1e-12)
+    assert d["sigma_sd"] == pytest.approx(sd, rel=1e-12)
+    assert d["bounds"] == pytest.approx([0.1 - 3 * sigma, 0.1 + 3 * sigma])
+    assert d["variance_decision"]["decision"] == "accept"  # 1.3 <= 1.44 + 0.25
+
+
+def test_estimate_models_by_laws(capsys):
+    base = ["estimate", "--n", "1000", "--var", "1.2", "--sigma-ref", "0.4", "--eps-ref", "0.01",
+            "--sigma-max", "1.5", "--json"]
+    _, out, _ = run(base + ["--tested-model", "uniform"], capsys)
+    d = json.loads(out)
+    e = method.estimate(1000, 1.2, Reference.from_eps_ref(0.4, 0.01), 1.5, model="2a", variant=2)
+    assert d["model"] == "2a" and d["sigma_sd"] == pytest.approx(e.sigma_sd)
+    assert d["bounds"][1] == pytest.approx(math.sqrt(3) * e.sigma)
+
+
+def test_undefined_estimate_is_null_in_json(capsys):
+    _, out, _ = run(["estimate", "--n", "100", "--var", "0.2", "--sigma-ref", "0.5", "--eps-ref", "0.1",
+                     "--sigma-max", "1", "--json"], capsys)
+    d = json.loads(out)
+    assert d["sigma"] is None and d["sigma_upper"] > 0
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["estimate", "--n", "ten"], "invalid int"),
+    (["estimate", "--n", "10", "--var", "1", "--sigma-ref", "0.5", "--sigma-max", "1"], "--eps-ref"),
+    (["estimate", "--n", "10", "--var", "1", "--sigma-ref", "-1", "--eps-ref", "0.1", "--sigma-max", "1"],
+     "sigma_ref must be"),
+    (["nosuchcommand"], "invalid choice"),
+    (["analyze"], "campaign file"),
+])
+def test_usage_errors_are_one_line_exit_2(args, fragment, capsys):
+    code, out, err = run(args, capsys)
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and fragment in err and "Traceback" not in err
+
+
+def test_console_script_help_is_fast_to_import():
+    # --help must not import the heavy modules
+    code = ("import sys; from headcheck import cli; "
+            "import contextlib, io\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    try: cli.main(['--help'])\n"
+            "    except SystemExit: pass\n"
+            "heavy = [m for m in ('matplotlib', 'statsmodels', 'polars', 'allantools', 'scipy') if m in sys.modules]\n"
+            "print(heavy)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_group_runs_keeps_order():
+    groups, rest = cli._group_runs(["--run", "A", "--tested", "a.csv", "--reference", "r.csv",
+                                    "--json", "--run=B", "--difference", "x.csv", "--tested", "t2",
+                                    "--reference", "r2", "--tested", "t3", "--reference", "r3"])
+    assert groups == [{"name": "A", "tested": "a.csv", "reference": "r.csv"},
+                      {"name": "B", "difference": "x.csv", "tested": "t2", "reference": "r2"},
+                      {"tested": "t3", "reference": "r3"}]
+    assert rest == ["--json"]
+
+
+def test_a_run_with_both_difference_and_logs_is_refused(capsys):
+    code, out, err = run(["analyze", "--run", "B", "--difference", "x.csv", "--tested", "t.csv",
+                          "--reference", "r.csv", "--sigma-ref", "1", "--eps-ref", "0.1",
+                          "--sigma-max", "1"], capsys)
+    assert code == 2 and "either --difference" in err
