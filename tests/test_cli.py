@@ -92,3 +92,45 @@ def test_a_run_with_both_difference_and_logs_is_refused(capsys):
                           "--reference", "r.csv", "--sigma-ref", "1", "--eps-ref", "0.1",
                           "--sigma-max", "1"], capsys)
     assert code == 2 and "either --difference" in err
+
+
+def test_plan_json_matches_12prime(capsys):
+    code, out, _ = run(["plan", "--k", "1.5", "--eps-ref", "0.01", "--n", "10000", "--json"], capsys)
+    d = json.loads(out)
+    k, e, n = 1.5, 0.01, 10000
+    assert code == 0
+    assert d["eps"] == pytest.approx(math.sqrt((1 + k * k) ** 2 / (2 * n) + e * e) / k**2)  # (12')
+    assert d["n_max"] == pytest.approx(20 * (1 + k * k) ** 2 / (4 * e * e))  # (14) in units of sigma_ref
+    assert d["sigma_sd_lower_bound_rel"] == pytest.approx(e / k**2)  # sqrt((13)) / sigma
+
+
+def test_risk_json_alpha_or_beta(capsys):
+    from scipy import stats as ss
+
+    _, out, _ = run(["risk", "--n", "100", "--k", "2", "--mu", "1.2", "--json"], capsys)
+    d = json.loads(out)
+    assert d["beta"] is None and set(d["alpha"]) >= {"paper", "exact"}
+    r = (4 * 1.44 + 1) / 5
+    assert d["alpha"]["exact"] == pytest.approx(ss.chi2.sf(99 * r, 99))
+    assert d["alpha"]["paper"] == pytest.approx(0.5 - 0.5 * math.erf(10 * 4 * 0.44 / 10))  # (7)
+    _, out, _ = run(["risk", "--n", "100", "--k", "2", "--mu", "0.8", "--M", "0.5", "--json"], capsys)
+    d = json.loads(out)
+    assert d["alpha"] is None and d["beta"]["exact"] == pytest.approx(ss.chi2.cdf(99 * (4 * 0.64 + 0.25) / 5, 99))
+    _, out, _ = run(["risk", "--n", "100", "--k", "2", "--mu", "1", "--json"], capsys)
+    d = json.loads(out)
+    assert d["alpha"] is not None and d["beta"] is not None  # mu = 1: both defined
+
+
+def test_risk_uniform_model_has_monte_carlo(capsys):
+    _, out, _ = run(["risk", "--n", "200", "--k", "1.5", "--mu", "1.1", "--model", "2a", "--json"], capsys)
+    a = json.loads(out)["alpha"]
+    assert a["mc"] is not None and a["mc_se"] > 0
+    assert abs(a["mc"] - a["approx"]) < 5 * a["mc_se"] + 0.01
+
+
+def test_simulate_table2_json_rows(capsys):
+    code, out, _ = run(["simulate", "table2", "--fast", "--seed", "3", "--json"], capsys)
+    d = json.loads(out)
+    assert code == 0 and len(d["rows"]) == 12
+    row = next(r for r in d["rows"] if r["k"] == 1.5 and r["eps_ref"] == 0.001 and r["n"] == 10**6)
+    assert f"{row['eps_theory']:.6f}" == "0.001114"

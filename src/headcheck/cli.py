@@ -160,8 +160,13 @@ def cmd_plan(args):
 def cmd_risk(args):
     from . import risk
 
+    rng = None
+    if args.model not in ("2", "normal") or args.monte_carlo:
+        import numpy as np
+
+        rng = np.random.default_rng(args.seed)
     try:
-        res = risk.risks(args.n, args.k, args.mu, M=args.M, model=args.model)
+        res = risk.risks(args.n, args.k, args.mu, M=args.M, model=args.model, rng=rng)
     except ValueError as err:
         raise HeadcheckError(str(err)) from None
     d = res.to_dict()
@@ -179,12 +184,10 @@ def cmd_risk(args):
 
 def cmd_simulate(args):
     from . import simulate
-    import numpy as np
 
     if args.what != "table2":
         raise HeadcheckError(f"unknown simulation {args.what!r}; available: table2")
-    res = simulate.table2(rng=np.random.default_rng(args.seed), repetitions=args.repetitions,
-                          fast=args.fast)
+    res = simulate.table2(seed=args.seed, repetitions=args.repetitions, fast=args.fast)
     if args.json:
         _print_json(res.to_dict())
     else:
@@ -350,6 +353,9 @@ def build_parser():
     q.add_argument("--mu", type=float, required=True, help="mu = sigma_max / sigma")
     q.add_argument("--M", type=float, default=1.0)
     q.add_argument("--model", choices=("2", "normal", "2a", "2b", "2c"), default="2")
+    q.add_argument("--monte-carlo", action="store_true",
+                   help="also a Monte Carlo estimate (always done for the uniform models 2a, 2b, 2c)")
+    q.add_argument("--seed", type=int, default=1, help="seed of the Monte Carlo estimate")
     common(q)
     q.set_defaults(func=cmd_risk)
 
