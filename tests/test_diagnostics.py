@@ -1,0 +1,419 @@
+"""Tests of headcheck.diagnostics against seeded simulations with known truth.
+
+Monte Carlo tolerances are derived in the comments: for R replicates the sample sd of D~_x has
+relative standard error ~ 1/sqrt(2(R-1)) (Gaussian-like D~_x), a proportion has binomial
+standard error sqrt(p(1-p)/R); we allow 4 standard errors unless stated.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+from scipy.signal import lfilter
+
+from headcheck import diagnostics as dg
+
+
+def ar1(rng, rho, n, R=None, sd=1.0):
+    """Stationary AR(1) series with marginal sd `sd` (R rows if R is given)."""
+    shape = (n,) if R is None else (R, n)
+    e = rng.standard_normal(shape) * math.sqrt(1.0 - rho * rho)
+    e[..., 0] = rng.standard_normal(shape[:-1]) if R is not None else rng.standard_normal()
+    return sd * lfilter([1.0], [1.0, -rho], e, axis=-1)
+
+
+# ----------------------------------------------------------------------------------------------
+# 1. variance uncertainty
+# ----------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("rho,n,R,seed", [(0.9, 20_000, 300, 11), (0.99, 100_000, 200, 12)])
+def test_variance_uncertainty_ar1_matches_monte_carlo(rho, n, R, seed):
+    rng = np.random.default_rng(seed)
+    x = ar1(rng, rho, n, R)
+    v = x.var(axis=1, ddof=1)
+    res = [dg.variance_uncertainty(xi) for xi in x]
+    sd_true = v.std(ddof=1)
+    sd_est = np.mean([math.sqrt(r.var_dx) for r in res])
+    sd_iid = np.mean([math.sqrt(r.var_dx_iid) for r in res])
+    # exact asymptotic value for a Gaussian AR(1): D(D~) = (2/n) (1 + rho^2) / (1 - rho^2)
+    sd_theory = math.sqrt(2.0 / n * (1 + rho**2) / (1 - rho**2))
+    tol = 4.0 / math.sqrt(2.0 * (R - 1))  # 4 SE of the MC sd (the estimate's own SE is ~10x less)
+    assert abs(sd_true / sd_theory - 1) < tol  # the simulation itself is right
+    assert abs(sd_est / sd_true - 1) < tol
+    # the paper's iid value understates the spread by sqrt((1+rho^2)/(1-rho^2)) = 3.1, 9.97
+    assert sd_iid / sd_true < 0.45
+    ntrue = n * (1 - rho**2) / (1 + rho**2)
+    neff = np.mean([r.n_eff for r in res])
+    assert abs(neff / ntrue - 1) < 0.15  # n_eff is var_iid/var_dx up to the kurtosis noise
+    # coverage of 1-sigma and 3-sigma (99.73 %) statements built on var_dx
+    z = (v - 1.0) / np.array([math.sqrt(r.var_dx) for r in res])
+    p1 = 2 * stats.norm.cdf(1) - 1
+    assert abs(np.mean(np.abs(z) < 1) - p1) < 4 * math.sqrt(p1 * (1 - p1) / R)
+    # 3-sigma misses: nominal rate 0.0027, expected < 1 miss; P(X >= 6 | p = 0.0027) < 1e-3
+    assert np.sum(np.abs(z) >= 3) <= 5
+    # the iid statement covers badly
+    z_iid = (v - 1.0) / np.array([math.sqrt(r.var_dx_iid) for r in res])
+    assert np.mean(np.abs(z_iid) < 3) < 0.9
+
+
+def test_variance_uncertainty_white_equals_iid():
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal((200, 10_000))
+    res = [dg.variance_uncertainty(xi) for xi in x]
+    infl = np.array([r.var_dx / r.var_dx_iid for r in res])
+    # For white noise tau_var = 1 up to the noise of the Sokal sum (~2M/n): a few per cent.
+    assert abs(np.median(infl) - 1) < 0.05
+    sd_true = x.var(axis=1, ddof=1).std(ddof=1)
+    sd_est = np.mean([math.sqrt(r.var_dx) for r in res])
+    assert abs(sd_est / sd_true - 1) < 4 / math.sqrt(2 * 199)
+
+
+def test_variance_uncertainty_uniform_law_uses_fourth_moment():
+    # uniform white: D(D~) = (mu4 - mu2^2)/n = (9/5 - 1) D^2 / n, formula (15); (11) says 2 D^2/n
+    rng = np.random.default_rng(4)
+    n = 20_000
+    r = dg.variance_uncertainty(rng.uniform(-1, 1, n))
+    D = 1 / 3
+    assert abs(r.var_dx / (0.8 * D * D / n) - 1) < 0.1
+    assert abs(r.var_dx_iid / (2 * D * D / n) - 1) < 0.05
+
+
+def test_variance_uncertainty_obm_agrees_with_acf():
+    rng = np.random.default_rng(5)
+    x = ar1(rng, 0.95, 200_000)
+    a = dg.variance_uncertainty(x, method="acf")
+    b = dg.variance_uncertainty(x, method="obm")
+    assert b.method == "obm"
+    # batch means with ~sqrt(n) batches: relative sd of the estimate ~ sqrt(4 b/ (3 n)) ~ 10 %
+    assert abs(b.var_dx / a.var_dx - 1) < 0.4
+
+
+def test_segments_ignore_gaps():
+    rng = np.random.default_rng(6)
+    x1, x2 = ar1(rng, 0.9, 30_000), ar1(rng, 0.9, 30_000)
+    x = np.concatenate([x1, x2])
+    a = dg.variance_uncertainty(x, segments=[(0, 30_000), (30_000, 60_000)])
+    b = dg.variance_uncertainty(x)
+    # the join adds one spurious product per lag: negligible, both close to the true 9.53
+    assert abs(a.tau_var / 9.53 - 1) < 0.25 and abs(b.tau_var / 9.53 - 1) < 0.25
+    # a segment list that leaves out a corrupted middle part gives the clean answer
+    bad = x.copy()
+    bad[29_000:31_000] = 50.0
+    c = dg.variance_uncertainty(bad, segments=[(0, 29_000), (31_000, 60_000)])
+    assert c.n == 58_000 and abs(c.var - 1) < 0.1
+    with pytest.raises(dg.HeadcheckError):
+        dg.variance_uncertainty(x, segments=[(0, 40_000), (30_000, 60_000)])
+
+
+def test_mean_uncertainty_ar1():
+    rng = np.random.default_rng(7)
+    rho, n, R = 0.95, 20_000, 200
+    x = ar1(rng, rho, n, R)
+    sds = np.array([dg.mean_uncertainty(xi)[0] for xi in x])
+    sd_true = x.mean(axis=1).std(ddof=1)
+    theory = math.sqrt((1 + rho) / (1 - rho) / n)
+    tol = 4 / math.sqrt(2 * (R - 1))
+    assert abs(sd_true / theory - 1) < tol
+    assert abs(sds.mean() / sd_true - 1) < tol + 0.05  # + Geyer's small downward bias at n_eff=500
+
+
+def test_to_dict_json_ready():
+    r = dg.variance_uncertainty(np.random.default_rng(8).standard_normal(1000))
+    d = r.to_dict()
+    json.dumps(d)
+    assert d["n"] == 1000 and isinstance(d["converged"], bool)
+
+
+# ----------------------------------------------------------------------------------------------
+# 2. periodic components
+# ----------------------------------------------------------------------------------------------
+
+P_S = dg.SCHULER_PERIOD_S
+DT = 10.0  # s; 7 Schuler periods at 0.1 Hz are 3545 samples, enough for these checks
+
+
+def _schuler_runs(rng, R, amp, random_amp, n_periods=7.0, noise=1.0):
+    n = int(n_periods * P_S / DT)
+    t = np.arange(n) * DT
+    x = noise * rng.standard_normal((R, n))
+    ph = rng.uniform(0, 2 * np.pi, R)
+    if random_amp:  # Gaussian quadratures with variance amp^2/2: E(A^2)/2 = amp^2/2
+        a, b = rng.standard_normal((2, R)) * amp / math.sqrt(2)
+    else:
+        a, b = amp * np.cos(ph), amp * np.sin(ph)
+    w = 2 * np.pi / P_S
+    x += a[:, None] * np.cos(w * t) + b[:, None] * np.sin(w * t)
+    return t, x
+
+
+def test_schuler_detected_and_amplitude_recovered():
+    rng = np.random.default_rng(21)
+    t, x = _schuler_runs(rng, 20, 0.3, False)
+    for xi in x:
+        comps = dg.periodic_components(xi, t)
+        sch = [c for c in comps if c.label == "schuler"]
+        assert len(sch) == 1 and sch[0].removed
+        # amplitude sd ~ sqrt(2/n) = 0.024; 5 sd
+        assert abs(sch[0].amplitude - 0.3) < 5 * math.sqrt(2 / t.size)
+        assert abs(sch[0].n_periods - 7.0) < 0.01
+
+
+def test_periodic_false_alarm_on_white():
+    rng = np.random.default_rng(22)
+    R, alpha = 200, 0.01
+    n = int(7 * P_S / DT)
+    hits = sum(bool(dg.periodic_components(rng.standard_normal(n), DT, alpha=alpha)) for _ in range(R))
+    # two families (long periods: Schuler + daily if covered; wave band), each at alpha: nominal
+    # <= 2 alpha = 0.02; P(X >= 10 | n=200, p=0.02) = 0.005
+    assert hits <= 9
+
+
+def test_wave_line_detected():
+    rng = np.random.default_rng(23)
+    n = 20_000
+    t = np.arange(n) * 0.5
+    x = rng.standard_normal(n) + 0.15 * np.sin(2 * np.pi * t / 8.0)
+    comps = dg.periodic_components(x, t)
+    wave = [c for c in comps if c.label == "wave"]
+    assert len(wave) == 1 and abs(wave[0].period_s - 8.0) < 0.1
+    assert not wave[0].removed
+    # excess power ~ A^2/2 = 0.01125 (Welch bias and baseline noise: within 40 %)
+    assert abs(wave[0].power / 0.01125 - 1) < 0.4
+
+
+def test_fixed_amplitude_schuler_var_dx_matches_monte_carlo():
+    rng = np.random.default_rng(24)
+    R = 300
+    t, x = _schuler_runs(rng, R, 1.0, False)
+    v = x.var(axis=1, ddof=1)
+    est = [dg.variance_uncertainty(xi, t=t, periodic=[P_S]) for xi in x]
+    sd_true = v.std(ddof=1)
+    sd_est = np.mean([math.sqrt(r.var_dx) for r in est])
+    assert abs(sd_est / sd_true - 1) < 4 / math.sqrt(2 * (R - 1))
+    # the residual is white: tau_var ~ 1
+    assert abs(np.median([r.tau_var for r in est]) - 1) < 0.1
+
+
+def test_random_amplitude_schuler_var_dx_random_amplitude():
+    rng = np.random.default_rng(25)
+    R = 300
+    t, x = _schuler_runs(rng, R, 1.0, True)
+    v = x.var(axis=1, ddof=1)
+    est = [dg.variance_uncertainty(xi, t=t, periodic=[P_S]) for xi in x]
+    true_var = v.var(ddof=1)  # dominated by Var(P) = (E A^2 / 2)^2 = 0.25
+    m_rand = np.mean([r.var_dx_random_amplitude for r in est])
+    m_fixed = np.mean([r.var_dx for r in est])
+    # P is exponential: the MC variance has relative SE sqrt(8/R) = 16 %, the mean of P^2/2
+    # sqrt(5/R) = 13 %; 4 combined SE ~ 0.8 on the log scale -> allow a factor 2
+    assert 0.5 < m_rand / true_var < 2.0
+    assert m_fixed / true_var < 0.1  # the fixed-amplitude figure alone is far too small
+
+
+# ----------------------------------------------------------------------------------------------
+# 3. stationarity
+# ----------------------------------------------------------------------------------------------
+
+def test_stationarity_false_alarm_white():
+    rng = np.random.default_rng(31)
+    R = 200
+    fa = sum(not dg.stationarity(rng.standard_normal(4000), 1.0, unit_root_tests=False).stationary
+             for _ in range(R))
+    assert fa <= 6  # nominal 0.01: P(X >= 7 | 200, 0.01) = 0.005
+
+
+def test_stationarity_false_alarm_ar1_vs_bartlett():
+    rng = np.random.default_rng(32)
+    R = 100
+    fa = 0
+    bart = 0
+    for _ in range(R):
+        x = ar1(rng, 0.9, 20_000)
+        fa += not dg.stationarity(x, 1.0, unit_root_tests=False).stationary
+        bart += stats.bartlett(*np.array_split(x, 8)).pvalue < 0.01
+    assert fa <= 4  # nominal 0.01: P(X >= 5 | 100, 0.01) = 0.003
+    assert bart >= 50  # plain Bartlett, blind to the correlation, rejects stationary AR(1)
+
+
+def test_stationarity_detects_trend_step_and_variance_change():
+    rng = np.random.default_rng(33)
+    n = 40_000
+    tt = np.arange(n, dtype=float)
+    slope = 2e-5  # unit per s; total drift 0.8 sd over the run
+    s = dg.stationarity(ar1(rng, 0.9, n) + slope * tt, 1.0)
+    assert not s.stationary and s.p_trend < 1e-3
+    assert abs(s.trend_slope - slope) < 4 * s.trend_slope_sd
+    x = ar1(rng, 0.9, n)
+    x[n // 2 :] += 0.4
+    assert not dg.stationarity(x, 1.0).stationary
+    x = ar1(rng, 0.9, n)
+    x[n // 2 :] *= 1.3
+    s = dg.stationarity(x, 1.0)
+    assert not s.stationary and s.p_var < 1e-3
+
+
+def test_trend_sd_matches_monte_carlo():
+    rng = np.random.default_rng(34)
+    R, n = 200, 20_000
+    res = [dg.stationarity(ar1(rng, 0.95, n), 1.0, unit_root_tests=False) for _ in range(R)]
+    slopes = np.array([r.trend_slope for r in res])
+    sds = np.array([r.trend_slope_sd for r in res])
+    assert abs(sds.mean() / slopes.std(ddof=1) - 1) < 4 / math.sqrt(2 * (R - 1)) + 0.05
+
+
+def test_schuler_removal_keeps_stationarity():
+    rng = np.random.default_rng(35)
+    t, x = _schuler_runs(rng, 1, 1.0, False)
+    x = x[0]
+    raw = dg.stationarity(x, t)
+    rem = dg.stationarity(x, t, remove=[P_S])
+    assert rem.stationary
+    # left in, the oscillation masquerades as correlation and eats the tests' power
+    assert rem.n_eff_segment > 2 * raw.n_eff_segment
+
+
+# ----------------------------------------------------------------------------------------------
+# 4. homogeneity across runs
+# ----------------------------------------------------------------------------------------------
+
+def _run_summary(x, t=None, periodic=None):
+    vu = dg.variance_uncertainty(x, t=t, periodic=periodic)
+    sd, _ = dg.mean_uncertainty(x, t=t, periodic=periodic)
+    return dict(n=x.size, mean=float(x.mean()), mean_sd=sd, var=vu.var, var_dx=vu.var_dx)
+
+
+def test_homogeneity_false_alarm_and_step():
+    rng = np.random.default_rng(41)
+    C, m = 100, 5
+    fa_m = fa_v = 0
+    for _ in range(C):
+        h = dg.homogeneity([_run_summary(ar1(rng, 0.9, 10_000)) for _ in range(m)])
+        fa_m += not h.means_equal
+        fa_v += not h.var_consistent
+    assert fa_m <= 4 and fa_v <= 4  # nominal 0.01: P(X >= 5 | 100, 0.01) = 0.003
+    runs = [_run_summary(ar1(rng, 0.9, 10_000)) for _ in range(m)]
+    runs[2] = _run_summary(ar1(rng, 0.9, 10_000) + 0.5)  # mean sd per run ~ 0.044
+    h = dg.homogeneity(runs)
+    assert not h.means_equal and h.recommended_variant == 3 and h.warnings
+
+
+def test_homogeneity_random_amplitude_between_runs_dominates():
+    rng = np.random.default_rng(42)
+    t, x = _schuler_runs(rng, 8, 1.0, True)
+    h = dg.homogeneity([_run_summary(xi, t, [P_S]) for xi in x])
+    assert h.between_run_dominates and h.var_dx_between is not None
+    t, x = _schuler_runs(rng, 8, 1.0, False)
+    h = dg.homogeneity([_run_summary(xi, t, [P_S]) for xi in x])
+    assert h.var_consistent and h.recommended_variant == 2
+
+
+def test_homogeneity_single_run():
+    h = dg.homogeneity([dict(n=10, mean=0.0, mean_sd=1.0, var=1.0, var_dx=0.1)])
+    assert h.recommended_variant == 2 and h.warnings
+    json.dumps(h.to_dict())
+
+
+# ----------------------------------------------------------------------------------------------
+# 5. error law
+# ----------------------------------------------------------------------------------------------
+
+def test_error_law_models():
+    rng = np.random.default_rng(51)
+    n, s_ref = 200_000, 0.5
+    xn = rng.standard_normal(n) - s_ref * rng.standard_normal(n)
+    lo = dg.error_law(xn, sigma_ref=s_ref)
+    assert lo.recommended_model == "2" and abs(lo.g_t) < 4 * lo.g_t_sd
+    assert lo.normal_p > 1e-3
+    xu = rng.uniform(-math.sqrt(3), math.sqrt(3), n) - s_ref * rng.standard_normal(n)
+    lu = dg.error_law(xu, sigma_ref=s_ref)
+    assert lu.recommended_model == "2a" and abs(lu.g_t + 1.2) < 4 * lu.g_t_sd
+    xb = rng.standard_normal(n) - rng.uniform(-math.sqrt(3), math.sqrt(3), n) * s_ref
+    assert dg.error_law(xb, sigma_ref=s_ref, reference_law="uniform").recommended_model == "2b"
+    xl = rng.laplace(size=n) / math.sqrt(2) - s_ref * rng.standard_normal(n)  # g_t = 3
+    assert dg.error_law(xl, sigma_ref=s_ref).recommended_model == "empirical"
+
+
+def test_kurtosis_sd_correlated_monte_carlo():
+    rng = np.random.default_rng(52)
+    R, n, rho = 200, 20_000, 0.9
+    x = ar1(rng, rho, n, R)
+    res = [dg.error_law(xi, sigma_ref=0.5) for xi in x]
+    g = np.array([r.excess_kurtosis for r in res])
+    sd_est = np.mean([r.excess_kurtosis_sd for r in res])
+    # Gaussian theory: Var(g2) = 24/n (1 + r^4)/(1 - r^4) -> sd 0.076
+    sd_theory = math.sqrt(24 / n * (1 + rho**4) / (1 - rho**4))
+    tol = 4 / math.sqrt(2 * (R - 1))
+    assert abs(g.std(ddof=1) / sd_theory - 1) < tol + 0.05  # + O(1/n_eff) bias of g2
+    assert abs(sd_est / g.std(ddof=1) - 1) < tol + 0.05
+
+
+# ----------------------------------------------------------------------------------------------
+# 6. Allan deviation and 7. diagnose
+# ----------------------------------------------------------------------------------------------
+
+def test_allan_white_and_ar1():
+    rng = np.random.default_rng(61)
+    a = dg.allan(rng.standard_normal(50_000), 10.0)
+    # white: adev = sigma / sqrt(tau * rate); slopes ~ -1/2
+    k = len(a.taus) // 2
+    assert abs(a.adev[k] / (1 / math.sqrt(a.taus[k] * 10.0)) - 1) < 0.15
+    assert np.median(a.slopes[:8]) == pytest.approx(-0.5, abs=0.1)
+    assert a.correlation_time_s < 0.2
+    rho = 0.99
+    b = dg.allan(ar1(rng, rho, 200_000), 1.0)
+    tau_x = (1 + rho) / (1 - rho)  # integrated correlation time, 199 s at 1 Hz
+    assert 0.6 < b.correlation_time_s / tau_x < 1.4
+
+
+def test_diagnose_end_to_end():
+    rng = np.random.default_rng(71)
+    n, rate = 200_000, 10.0
+    t = np.arange(n) / rate
+    x = ar1(rng, 0.99, n) + 0.5 * np.sin(2 * np.pi * t / P_S + 0.3)
+    d = dg.diagnose(x, t, sigma_ref=0.7)
+    assert d.var_dx > 5 * d.var_dx_iid and d.n_eff < n / 50
+    assert [c.label for c in d.periodic if c.removed] == ["schuler"]
+    assert d.stationarity.stationary
+    assert any("correlated" in w for w in d.warnings) and any("schuler" in w for w in d.warnings)
+    assert not any("Schuler periods" in w for w in d.warnings)  # 5.6 h cover 3.9 periods
+    short = dg.diagnose(x[: n // 2], t[: n // 2], sigma_ref=0.7)  # 2 periods
+    assert any("Schuler periods" in w for w in short.warnings)
+    js = json.dumps(d.to_dict())
+    assert "NaN" not in js
+
+
+def test_diagnose_clean_white_is_quiet():
+    rng = np.random.default_rng(72)
+    n = 40_000
+    d = dg.diagnose(rng.standard_normal(n), 1.0, sigma_ref=0.5)  # 11 h at 1 Hz
+    assert d.warnings == ()
+    assert d.law.recommended_model == "2"
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), scale=st.floats(1e-4, 1e4), shift=st.floats(-1e3, 1e3))
+def test_variance_uncertainty_equivariance(seed, scale, shift):
+    x = ar1(np.random.default_rng(seed), 0.8, 3000)
+    a = dg.variance_uncertainty(x)
+    b = dg.variance_uncertainty(scale * x + shift)
+    assert b.n_eff == pytest.approx(a.n_eff, rel=1e-6)
+    assert b.var_dx == pytest.approx(a.var_dx * scale**4, rel=1e-6)
+    assert b.var_dx_iid == pytest.approx(a.var_dx_iid * scale**4, rel=1e-6)
+
+
+def test_diagnose_with_gaps():
+    rng = np.random.default_rng(73)
+    n = 60_000
+    t = np.arange(n, dtype=float)
+    t[30_000:] += 500.0  # a 500 s gap
+    x = ar1(rng, 0.9, n)
+    x[30_000:] = ar1(rng, 0.9, 30_000)  # no correlation across the gap
+    d = dg.diagnose(x, t, sigma_ref=0.5, segments=[(0, 30_000), (30_000, n)])
+    assert d.n == n and abs(d.variance.tau_var / 9.53 - 1) < 0.25
+    json.dumps(d.to_dict())
