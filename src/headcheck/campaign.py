@@ -25,6 +25,9 @@ worst-case bounds, its verdict and the homogeneity of the runs. The campaign fil
     tested = "run1_tested.csv"  # relative to this file, or a table {path, format, time_column,
     reference = "run1_ref.nmea" #   heading_column, unit, sentence, allow_missing_checksum, start_time, rate}
     # or: difference = "run1_x.csv"
+    # or three or more channels (N-cornered hat, and the paper's method for each channel
+    # against the one marked reference):
+    # channels = [{name = "gyro 1", path = "g1.nmea"}, {name = "INS", path = "ins.nmea", reference = true}, ...]
 """
 
 from __future__ import annotations
@@ -48,7 +51,7 @@ _TOP_KEYS = {"title", "units", "variant", "tested_model", "reference_model", "mo
 _REF_KEYS = {"sigma_ref", "sigma_ref_max", "eps_ref", "var_sigma_ref2", "n_cal"}
 _NORM_KEYS = {"sigma_max", "bias_max"}
 _ALIGN_KEYS = {"offset", "tolerance_s", "max_gap_s", "interpolate", "correction"}
-_RUN_KEYS = {"name", "tested", "reference", "difference"}
+_RUN_KEYS = {"name", "tested", "reference", "difference", "channels"}
 _FILE_KEYS = {"path", "format", "time_column", "heading_column", "column", "unit", "sentence",
               "allow_missing_checksum", "start_time", "rate"}
 
@@ -76,13 +79,37 @@ class FileSpec:
 
 
 @dataclass(frozen=True)
+class ChannelSpec:
+    """One heading channel of a multi-channel run."""
+
+    name: str
+    file: FileSpec
+    reference: bool = False
+
+
+@dataclass(frozen=True)
 class RunSpec:
     name: str
     tested: FileSpec | None = None
     reference: FileSpec | None = None
     difference: FileSpec | None = None
+    channels: tuple[ChannelSpec, ...] = ()
+
+    @property
+    def reference_channel(self) -> ChannelSpec | None:
+        return next((c for c in self.channels if c.reference), None)
+
+    def pairwise(self) -> list["RunSpec"]:
+        """The paper's two-channel runs of a multi-channel run: each channel against the reference."""
+        ref = self.reference_channel
+        if ref is None:
+            return []
+        return [RunSpec(f"{self.name}: {c.name} vs {ref.name}", tested=c.file, reference=ref.file)
+                for c in self.channels if c is not ref]
 
     def files(self) -> dict:
+        if self.channels:
+            return {c.name: str(c.file.path) for c in self.channels}
         if self.difference is not None:
             return {"difference": str(self.difference.path)}
         return {"tested": str(self.tested.path), "reference": str(self.reference.path)}
@@ -256,7 +283,11 @@ def load_campaign(path) -> CampaignConfig:
         if name in names:
             raise _bad(path, f"'{where}.name' repeats the run name {name!r}")
         names.add(name)
-        if "difference" in r:
+        if "channels" in r:
+            if any(k in r for k in ("tested", "reference", "difference")):
+                raise _bad(path, f"'{where}': give either channels or tested + reference (or difference)")
+            runs.append(RunSpec(name, channels=_channels(path, base, where, r["channels"])))
+        elif "difference" in r:
             if "tested" in r or "reference" in r:
                 raise _bad(path, f"'{where}': give either difference or tested + reference, not both")
             runs.append(RunSpec(name, difference=_file_spec(path, base, f"{where}.difference", r["difference"])))
@@ -270,6 +301,27 @@ def load_campaign(path) -> CampaignConfig:
                           title=str(data.get("title", path.stem)), variant=int(variant), model=model,
                           P=P, M=M, bias_max=bias_max, correlation=correlation, align=align,
                           source=str(path))
+
+
+def _channels(path, base, where, chans) -> tuple[ChannelSpec, ...]:
+    if not isinstance(chans, list) or len(chans) < 3:
+        raise _bad(path, f"'{where}.channels' must list at least 3 channels (two: use tested + reference)")
+    out, names = [], set()
+    for j, c in enumerate(chans):
+        w = f"{where}.channels[{j}]"
+        _check_keys(path, w, c, _FILE_KEYS | {"name", "reference"})
+        name = str(c.get("name", f"channel {j + 1}"))
+        if name in names:
+            raise _bad(path, f"'{w}.name' repeats the channel name {name!r}")
+        names.add(name)
+        is_ref = c.get("reference", False)
+        if not isinstance(is_ref, bool):
+            raise _bad(path, f"'{w}.reference' must be true or false, got {is_ref!r}")
+        fs = _file_spec(path, base, w, {k: v for k, v in c.items() if k not in ("name", "reference")})
+        out.append(ChannelSpec(name, fs, is_ref))
+    if sum(c.reference for c in out) > 1:
+        raise _bad(path, f"'{where}.channels': mark at most one channel as reference")
+    return tuple(out)
 
 
 def _offset(path, v):
@@ -414,6 +466,7 @@ class CampaignResult:
     pooled: method.Estimate | None
     homogeneity: object | None
     warnings: tuple[str, ...]
+    hats: tuple[HatRun, ...] = ()
 
     def to_dict(self) -> dict:
         h = self.homogeneity.to_dict() if self.homogeneity is not None else None
@@ -435,6 +488,7 @@ class CampaignResult:
                 "recommended_variant": (h or {}).get("recommended_variant"),
                 "warnings": list(self.warnings),
             },
+            "hat": [h.to_dict() for h in self.hats],
         }
 
     def to_frame(self):
@@ -466,7 +520,19 @@ def _noop(stage, fraction=None):
     return None
 
 
-def _read_run(spec: RunSpec, cfg: CampaignConfig, progress):
+def _read_log(f: FileSpec, cache: dict | None):
+    from . import readers
+
+    key = (str(f.path), tuple(sorted(f.reader_kwargs().items(), key=lambda kv: kv[0])))
+    if cache is not None and key in cache:
+        return cache[key]
+    log = readers.read_heading(f.path, **f.reader_kwargs())
+    if cache is not None:
+        cache[key] = log
+    return log
+
+
+def _read_run(spec: RunSpec, cfg: CampaignConfig, progress, cache=None):
     """Read and align one run; returns t [s], x [deg], segments, alignment dict, rejected."""
     from . import align, readers
 
@@ -479,9 +545,9 @@ def _read_run(spec: RunSpec, cfg: CampaignConfig, progress):
         segments = [(0, x.size)]
         return t, x, segments, None, {"difference": dict(dl.rejected)}, dl.t is None
     progress(f"{spec.name}: reading tested log")
-    tl = readers.read_heading(spec.tested.path, **spec.tested.reader_kwargs())
+    tl = _read_log(spec.tested, cache)
     progress(f"{spec.name}: reading reference log")
-    rl = readers.read_heading(spec.reference.path, **spec.reference.reader_kwargs())
+    rl = _read_log(spec.reference, cache)
     progress(f"{spec.name}: aligning")
     kw = dict(cfg.align)
     corr = kw.pop("correction", None)
@@ -492,11 +558,11 @@ def _read_run(spec: RunSpec, cfg: CampaignConfig, progress):
     return al.t, al.x, [tuple(s) for s in al.segments], d, d.get("rejected", {}), False
 
 
-def analyze_run(spec: RunSpec, cfg: CampaignConfig, progress=_noop) -> RunResult:
-    """The whole per-run chain for one run of a campaign."""
+def analyze_run(spec: RunSpec, cfg: CampaignConfig, progress=_noop, cache=None) -> RunResult:
+    """The whole per-run chain for one two-channel run of a campaign."""
     from . import diagnostics
 
-    t, x_deg, segments, al, rejected, no_time = _read_run(spec, cfg, progress)
+    t, x_deg, segments, al, rejected, no_time = _read_run(spec, cfg, progress, cache)
     if x_deg.size < 10:
         where = spec.difference.path if spec.difference else spec.tested.path
         raise InputError(where, f"run {spec.name!r}: only {x_deg.size} paired samples; at least 10 needed")
@@ -543,6 +609,77 @@ def analyze_run(spec: RunSpec, cfg: CampaignConfig, progress=_noop) -> RunResult
                      warnings=tuple(warnings), series=(t, x, segments))
 
 
+@dataclass(frozen=True)
+class HatRun:
+    """The N-cornered hat of one multi-channel run (variances in units^2, sigmas in units)."""
+
+    name: str
+    channels: tuple[str, ...]
+    reference: str | None
+    units: str
+    result: object
+    result_with_prior: object | None
+    offsets_s: dict
+    pairing: dict
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "channels": list(self.channels), "reference": self.reference,
+                "units": self.units, "offsets_s": _clean(self.offsets_s), "pairing": _clean(self.pairing),
+                "result": self.result.to_dict(),
+                "result_with_prior": self.result_with_prior.to_dict() if self.result_with_prior else None}
+
+    def __repr__(self) -> str:
+        return f"HatRun({self.name!r}, {self.result!r})"
+
+
+def analyze_hat(spec: RunSpec, cfg: CampaignConfig, progress=_noop, cache=None) -> HatRun:
+    """Each channel's sigma from the pairwise differences of a run's N >= 3 channels.
+
+    Channels are paired on the slowest channel's stamps (no interpolation); with
+    ``align.offset = "auto"`` each channel's clock offset against that channel is estimated
+    first and removed (a latency biases the hat, as it does the two-channel method). With a
+    reference channel, a second solution uses the reference's sigma_ref and eps_ref as a prior.
+    """
+    from . import align, hat
+    from .angles import wrap180
+
+    names = [c.name for c in spec.channels]
+    logs = []
+    for c in spec.channels:
+        progress(f"{spec.name}: reading {c.name}")
+        logs.append(_read_log(c.file, cache))
+    base_i = int(np.argmax([np.median(np.diff(lg.t)) if lg.t.size > 1 else 0.0 for lg in logs]))
+    offsets = {}
+    mode = cfg.align.get("offset", "none")
+    if mode == "auto":
+        progress(f"{spec.name}: clock offsets")
+        for nm, lg in zip(names, logs):
+            if nm != names[base_i]:
+                off, _sd = align.estimate_offset(lg, logs[base_i])
+                offsets[nm] = -off  # added to that channel's stamps
+    elif mode != "none":
+        raise HeadcheckError(f"run {spec.name!r}: a multi-channel run takes offset = auto or none, "
+                             f"not a single number ({mode!r})")
+    t, hd, info = hat.align_channels(logs, names, base=names[base_i], offsets=offsets or None,
+                                     return_info=True)
+    if t.size < 10:
+        raise InputError(spec.channels[0].file.path, f"run {spec.name!r}: only {t.size} common samples")
+    pivot = names[0]
+    ch = {nm: from_deg(wrap180(hd[nm] - hd[pivot]), cfg.units) for nm in names}
+    progress(f"{spec.name}: N-cornered hat")
+    segs = info.get("segments")
+    res = hat.n_cornered_hat(ch, segments=segs, wrap=False, level=cfg.P, unit=cfg.units)
+    ref = spec.reference_channel
+    res_p = None
+    if ref is not None:
+        res_p = hat.n_cornered_hat(ch, segments=segs, wrap=False, level=cfg.P, unit=cfg.units,
+                                   prior={ref.name: (cfg.reference.sigma_ref, cfg.reference.eps_ref)})
+    pairing = {k: v for k, v in info.items() if k not in ("segments",)}
+    pairing["n_segments"] = len(segs or [])
+    return HatRun(spec.name, tuple(names), ref.name if ref else None, cfg.units, res, res_p,
+                  offsets, pairing)
+
+
 def _campaign_verdict(verdicts):
     if "fail" in verdicts:
         return "fail"
@@ -582,13 +719,25 @@ def analyze_campaign(cfg: CampaignConfig | str | Path, *, progress=None) -> Camp
     if not isinstance(cfg, CampaignConfig):
         cfg = load_campaign(cfg)
     progress = progress or _noop
-    runs = []
+    runs, hats = [], []
     for i, spec in enumerate(cfg.runs):
         def p(stage, fraction=None, i=i):
             progress(f"run {i + 1}/{len(cfg.runs)} {stage}", (i + (fraction or 0.0)) / len(cfg.runs))
-        runs.append(analyze_run(spec, cfg, p))
+        cache = {}
+        if spec.channels:
+            hats.append(analyze_hat(spec, cfg, p, cache))
+            for pair in spec.pairwise():
+                runs.append(analyze_run(pair, cfg, p, cache))
+        else:
+            runs.append(analyze_run(spec, cfg, p, cache))
     progress("combining runs", 1.0)
-    warnings = []
+    warnings = [w for h in hats for w in (f"{h.name}: {x}" for x in h.result.warnings)]
+    if not runs:
+        return CampaignResult(config=cfg, runs=(), bounds=(math.nan, math.nan), verdict="undecided",
+                              worst_run="", pooled=None, homogeneity=None,
+                              warnings=tuple(warnings + ["no channel is marked as the reference: only the "
+                                                         "N-cornered hat is given, no verdict"]),
+                              hats=tuple(hats))
     homog = None
     if len(runs) >= 2:
         homog = diagnostics.homogeneity([
@@ -607,4 +756,5 @@ def analyze_campaign(cfg: CampaignConfig | str | Path, *, progress=None) -> Camp
     worst = max(runs, key=lambda r: max(abs(r.estimate.bounds[0]), abs(r.estimate.bounds[1])))
     verdict = _campaign_verdict([r.estimate.verdict for r in runs])
     return CampaignResult(config=cfg, runs=tuple(runs), bounds=bounds, verdict=verdict,
-                          worst_run=worst.name, pooled=pooled, homogeneity=homog, warnings=tuple(warnings))
+                          worst_run=worst.name, pooled=pooled, homogeneity=homog, warnings=tuple(warnings),
+                          hats=tuple(hats))

@@ -396,7 +396,7 @@ def n_cornered_hat(channels: Mapping[str, np.ndarray], *, segments=None,
                    prior: Mapping[str, tuple[float, float]] | None = None,
                    covariances: Iterable[tuple[str, str]] = (), level: float = 0.95,
                    method: str = "gaussian", max_lag: int | None = None,
-                   weights: str = "gls") -> HatResult:
+                   weights: str = "gls", wrap: bool = True, unit: str = "deg") -> HatResult:
     """Each channel's error variance and sd from the pairwise differences of N channels.
 
     Parameters
@@ -425,6 +425,11 @@ def n_cornered_hat(channels: Mapping[str, np.ndarray], *, segments=None,
     max_lag : int, optional
         Fix the lag window L instead of Sokal's automatic choice.
     weights : "gls" or "ols"
+    wrap : bool
+        Wrap the pairwise differences to (-180, 180] degrees (default). Give False when the
+        channels are already unwrapped differences in another unit (e.g. arcmin against a pivot).
+    unit : str
+        The unit of the channels' values, for the messages (default "deg").
 
     Returns
     -------
@@ -454,10 +459,10 @@ def n_cornered_hat(channels: Mapping[str, np.ndarray], *, segments=None,
         notes.append(f"{dropped} sample(s) dropped: non-finite value in some channel")
         X = X[:, good]
     pairs = _pairs(N)
-    D = np.vstack([wrap180(X[a] - X[b]) for a, b in pairs])
+    D = np.vstack([wrap180(X[a] - X[b]) if wrap else X[a] - X[b] for a, b in pairs])
     return _hat_core(names, D, segments=segments, correlation_aware=correlation_aware,
                      prior=prior, covariances=covariances, level=level, method=method,
-                     max_lag=max_lag, weights=weights, notes=notes)
+                     max_lag=max_lag, weights=weights, notes=notes, unit=unit)
 
 
 def hat_from_differences(diffs, *, pivot: str | None = None, **kw) -> HatResult:
@@ -523,7 +528,7 @@ def hat_from_differences(diffs, *, pivot: str | None = None, **kw) -> HatResult:
 
 
 def _hat_core(names, D, *, segments, correlation_aware, prior, covariances, level, method,
-              max_lag, weights, notes):
+              max_lag, weights, notes, unit="deg"):
     from scipy import stats
 
     if method not in ("gaussian", "products"):
@@ -735,8 +740,8 @@ def _hat_core(names, D, *, segments, correlation_aware, prior, covariances, leve
                                 float(n_eff), float(z), defined, prior_of.get(i), share,
                                 hat_only_sd.get(i)))
         if not defined:
-            msg = (f"channel {nm!r}: variance estimate {var:.4g} deg^2 <= 0 (z={z:.2f}); "
-                   f"sigma undefined, upper bound {hi:.4g} deg at level {level}")
+            msg = (f"channel {nm!r}: variance estimate {var:.4g} {unit}^2 <= 0 (z={z:.2f}); "
+                   f"sigma undefined, upper bound {hi:.4g} {unit} at level {level}")
             if math.isfinite(z) and z < -K:
                 msg += ("; significantly negative: the uncorrelated-errors assumption is "
                         "violated (a common error between the other channels?)")

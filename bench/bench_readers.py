@@ -1,0 +1,227 @@
+"""Benchmark of headcheck readers + align (run by hand, not a test).
+
+    python bench/bench_readers.py [--quick]
+
+Generates (seeded) a pair of logs: tested at 100 Hz as NMEA HDT (logger epoch stamps) and as
+CSV, reference at 50 Hz CSV; 12 h (``--quick``: 1 h). Times in one run:
+
+* headcheck read + align + moments (NMEA tested / CSV tested, CSV reference);
+* a naive pipeline: pandas.read_csv + numpy.interp of the raw heading (wrong across north);
+* pynmea2 parsing of the tested NMEA file on a subsample, extrapolated per line (stated);
+* peak RSS of the headcheck pair in a subprocess (resource.getrusage), and of the streaming
+  path on a file 10x shorter vs the full one (flat memory).
+
+Output files go to bench/out/ (gitignored).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+OUT = Path(__file__).resolve().parent / "out"
+T0 = 1717200000.0
+
+
+def heading_truth(t):
+    # turning ship crossing north, plus sea-wave yaw
+    return (355.0 + 20.0 * np.sin(2 * np.pi * t / 1800.0) + 2.0 * np.sin(2 * np.pi * t / 9.0)) % 360.0
+
+
+def _digits(mat, col, values, width):
+    v = values.copy()
+    for k in range(width - 1, -1, -1):
+        mat[:, col + k] = 48 + (v % 10)
+        v //= 10
+
+
+def write_nmea(path, t, h):
+    """Fixed-width lines '1717200000.010,$HEHDT,123.456,T*hh' built as a byte matrix."""
+    n = t.size
+    ms = np.round(t * 1000).astype(np.int64)
+    hd = np.round(h * 1000).astype(np.int64) % 360000
+    L = 35
+    m = np.zeros((n, L), dtype=np.uint8)
+    _digits(m, 0, ms // 1000, 10)
+    m[:, 10] = ord(".")
+    _digits(m, 11, ms % 1000, 3)
+    m[:, 14] = ord(",")
+    m[:, 15:22] = np.frombuffer(b"$HEHDT,", dtype=np.uint8)
+    _digits(m, 22, hd // 1000, 3)
+    m[:, 25] = ord(".")
+    _digits(m, 26, hd % 1000, 3)
+    m[:, 29:32] = np.frombuffer(b",T*", dtype=np.uint8)
+    cs = np.bitwise_xor.reduce(m[:, 16:31], axis=1)
+    hexd = np.frombuffer(b"0123456789ABCDEF", dtype=np.uint8)
+    m[:, 32] = hexd[cs >> 4]
+    m[:, 33] = hexd[cs & 15]
+    m[:, 34] = 10
+    with open(path, "wb") as f:
+        f.write(m.tobytes())
+
+
+def write_csv(path, t, h):
+    n = t.size
+    ms = np.round(t * 1000).astype(np.int64)
+    hd = np.round(h * 1000).astype(np.int64) % 360000
+    L = 23
+    m = np.zeros((n, L), dtype=np.uint8)
+    _digits(m, 0, ms // 1000, 10)
+    m[:, 10] = ord(".")
+    _digits(m, 11, ms % 1000, 3)
+    m[:, 14] = ord(",")
+    _digits(m, 15, hd // 1000, 3)
+    m[:, 18] = ord(".")
+    _digits(m, 19, hd % 1000, 3)
+    m[:, 22] = 10
+    with open(path, "wb") as f:
+        f.write(b"time,heading\n")
+        f.write(m.tobytes())
+
+
+def generate(hours, tag, rng):
+    nt = int(hours * 3600 * 100)
+    nr = int(hours * 3600 * 50)
+    tt = T0 + np.arange(nt) * 0.01 + 0.003
+    tr = T0 + np.arange(nr) * 0.02
+    ht = heading_truth(tt - T0) + 0.02 + rng.normal(0, 0.01, nt)
+    hr = heading_truth(tr - T0) + rng.normal(0, 0.005, nr)
+    p = {"nmea": OUT / f"tested_{tag}.nmea", "csv": OUT / f"tested_{tag}.csv", "ref": OUT / f"reference_{tag}.csv"}
+    write_nmea(p["nmea"], tt, ht % 360)
+    write_csv(p["csv"], tt, ht % 360)
+    write_csv(p["ref"], tr, hr % 360)
+    return p, nt
+
+
+def timed(fn, *a, **k):
+    t = time.perf_counter()
+    r = fn(*a, **k)
+    return r, time.perf_counter() - t
+
+
+def headcheck_pair(tested, ref):
+    from headcheck.align import align
+    from headcheck.readers import read_heading
+
+    a, ta = timed(read_heading, tested)
+    b, tb = timed(read_heading, ref)
+    al, tal = timed(align, a, b)
+    m, tm = timed(al.moments)
+    return {"read_tested_s": ta, "read_reference_s": tb, "align_s": tal, "moments_s": tm,
+            "total_s": ta + tb + tal + tm, "n": m.n, "mean": m.mean, "sd": m.var ** 0.5}
+
+
+def naive_pair(tested_csv, ref_csv):
+    import pandas as pd
+
+    t = time.perf_counter()
+    a = pd.read_csv(tested_csv)
+    b = pd.read_csv(ref_csv)
+    ta, ha = a["time"].to_numpy(), a["heading"].to_numpy()
+    tb, hb = b["time"].to_numpy(), b["heading"].to_numpy()
+    x = np.interp(tb, ta, ha) - hb  # raw headings: wrong across north
+    mean, sd = float(x.mean()), float(x.std(ddof=1))
+    dt = time.perf_counter() - t
+    return {"total_s": dt, "n": int(x.size), "mean": mean, "sd": sd, "outliers_gt_10deg": int(np.sum(np.abs(x) > 10))}
+
+
+def pynmea2_rate(path, nlines):
+    import pynmea2
+
+    with open(path) as f:
+        lines = [next(f) for _ in range(nlines)]
+    t = time.perf_counter()
+    out = np.empty(nlines)
+    ts = np.empty(nlines)
+    for i, ln in enumerate(lines):
+        stamp, sent = ln.rstrip("\n").split(",", 1)
+        msg = pynmea2.parse(sent, check=True)
+        out[i] = float(msg.heading)
+        ts[i] = float(stamp)
+    return (time.perf_counter() - t) / nlines
+
+
+CHILD = r"""
+import json, sys, time
+def hwm():  # peak RSS of this process (VmHWM is per address space: reset at exec, unlike ru_maxrss)
+    for ln in open("/proc/self/status"):
+        if ln.startswith("VmHWM:"):
+            return int(ln.split()[1]) / 1024
+mode, a, b = sys.argv[1], sys.argv[2], sys.argv[3]
+import numpy as np, polars
+from headcheck.readers import read_heading
+from headcheck.align import align, stream_moments
+base = hwm()
+t = time.perf_counter()
+if mode == "pair":
+    al = align(read_heading(a), read_heading(b)); n = al.moments().n
+else:
+    n = stream_moments(a, b).moments.n
+dt = time.perf_counter() - t
+print(json.dumps({"peak_mb": hwm(), "after_imports_mb": base, "n": n, "s": dt}))
+"""
+
+
+def child(mode, a, b):
+    out = subprocess.run([sys.executable, "-c", CHILD, mode, str(a), str(b)], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="1 h instead of 12 h")
+    ap.add_argument("--pynmea2-lines", type=int, default=200_000)
+    args = ap.parse_args(argv)
+    OUT.mkdir(parents=True, exist_ok=True)
+    hours = 1.0 if args.quick else 12.0
+    rng = np.random.default_rng(20240601)
+    t = time.perf_counter()
+    p, nt = generate(hours, "full", rng)
+    ps, _ = generate(hours / 10, "tenth", rng)
+    print(f"generated {hours} h pair ({nt} tested lines) in {time.perf_counter() - t:.1f} s")
+
+    import pandas  # noqa: F401  - warm imports so neither side pays them in the timings
+    import polars  # noqa: F401
+
+    import headcheck.align  # noqa: F401
+
+    res = {"hours": hours, "tested_lines": nt}
+    res["headcheck_nmea"] = headcheck_pair(p["nmea"], p["ref"])
+    res["headcheck_csv"] = headcheck_pair(p["csv"], p["ref"])
+    res["naive_pandas"] = naive_pair(p["csv"], p["ref"])
+    k = min(args.pynmea2_lines, nt)
+    per_line = pynmea2_rate(p["nmea"], k)
+    res["pynmea2"] = {"lines_timed": k, "s_per_line": per_line, "extrapolated_s": per_line * nt}
+    res["ratio_nmea_vs_pynmea2"] = res["pynmea2"]["extrapolated_s"] / res["headcheck_nmea"]["read_tested_s"]
+    res["ratio_csv_pair_naive_over_headcheck"] = res["naive_pandas"]["total_s"] / res["headcheck_csv"]["total_s"]
+    res["memory_pair_nmea"] = child("pair", p["nmea"], p["ref"])
+    res["memory_stream_tenth"] = child("stream", ps["nmea"], ps["ref"])
+    res["memory_stream_full"] = child("stream", p["nmea"], p["ref"])
+    (OUT / "bench_readers.json").write_text(json.dumps(res, indent=2))
+
+    h, c, nv = res["headcheck_nmea"], res["headcheck_csv"], res["naive_pandas"]
+    print(f"headcheck NMEA pair: read tested {h['read_tested_s']:.2f} s, reference {h['read_reference_s']:.2f} s, "
+          f"align {h['align_s']:.2f} s, total {h['total_s']:.2f} s; n={h['n']} mean={h['mean']:.4f} sd={h['sd']:.4f}")
+    print(f"headcheck CSV pair:  total {c['total_s']:.2f} s; n={c['n']} mean={c['mean']:.4f} sd={c['sd']:.4f}")
+    print(f"naive pandas+interp: total {nv['total_s']:.2f} s; mean={nv['mean']:.4f} sd={nv['sd']:.4f} "
+          f"({nv['outliers_gt_10deg']} |x| > 10 deg: wrong across north)")
+    print(f"pynmea2: {res['pynmea2']['s_per_line'] * 1e6:.1f} us/line on {k} lines, extrapolated "
+          f"{res['pynmea2']['extrapolated_s']:.1f} s for {nt} lines")
+    print(f"RATIO NMEA parse, pynmea2 / headcheck: {res['ratio_nmea_vs_pynmea2']:.1f}x (target >= 30)")
+    print(f"RATIO CSV pair, naive pandas / headcheck: {res['ratio_csv_pair_naive_over_headcheck']:.2f}x (target >= 1)")
+    m = res["memory_pair_nmea"]
+    print(f"peak RSS, NMEA+CSV pair in memory: {m['peak_mb']:.0f} MB (after imports {m['after_imports_mb']:.0f} MB; target < 400)")
+    s1, s2 = res["memory_stream_tenth"], res["memory_stream_full"]
+    print(f"streaming peak RSS: {s1['peak_mb']:.0f} MB on {hours / 10} h, {s2['peak_mb']:.0f} MB on {hours} h "
+          f"(n {s1['n']} vs {s2['n']})")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,851 @@
+"""Alignment of a tested and a reference heading log into a difference series x.
+
+Choices (documented, beyond the paper):
+
+* **Pairing without interpolation (default).** Each sample of the slower channel (larger
+  median period; the reference on a tie) is paired with the nearest sample of the faster one
+  if their stamps differ by at most ``tolerance_s`` (default: half the faster channel's median
+  period, i.e. "the nearest sample" whenever the faster channel is continuous). A faster
+  sample is used at most once (the closer claimant wins). No noise is averaged, so sigma is
+  not shrunk; the stamp mismatch adds rate x mismatch, which ``sync_variance`` reports.
+* **Interpolation (``interpolate=True``).** The faster channel is interpolated on the short
+  arc between its two neighbours (equivalent to unwrap-then-interp) at the slower channel's
+  stamps. White noise of variance s^2 becomes ((1-f)^2 + f^2) s^2 at fractional position f:
+  sigma looks smaller (consumer's risk). The mean factor over the pairs is reported as
+  ``interpolation_variance_factor``.
+* **Gaps are never bridged.** A step longer than ``max_gap_s`` (default 3 median periods of
+  the slower channel) in either channel is a gap: it splits x into segments and no pair or
+  interpolation spans it.
+* **Clock offset.** Estimated by cross-correlating heading rates on a common grid (FFT),
+  parabolic refinement of the peak and one regression step (x on rate); its standard
+  deviation from the spread of the estimate over 8 contiguous blocks (batch means). Offset
+  convention: ``time_offset_s`` = tested clock - reference clock; applying it subtracts it from
+  the tested stamps. Applied only when asked (``offset="auto"`` or a number of seconds).
+* **Synchronisation share.** With r the reference heading rate (deg/s) at each pair, e the
+  stamp mismatch of the pair after the applied offset, delta = estimated - applied offset and
+  s_d its sd: ``sync_variance = var(r (e - delta)) + mean(r^2) s_d^2`` (deg^2), the part of
+  var(x) that timing explains.
+* **Accounting.** For each channel every sample read is ``used`` or counted under
+  ``outside_overlap``, ``in_gap`` (inside a gap of the other channel) or ``unpaired``; the
+  reader's own rejections are listed alongside.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .angles import circular_interp, unwrap_deg, wrap180, wrap360
+from .errors import InputError
+from .readers import HeadingLog
+from .stats import Moments
+
+DEFAULT_TOL_FRACTION = 0.5
+DEFAULT_GAP_PERIODS = 3.0
+DEFAULT_MAX_OFFSET_S = 10.0
+
+
+def _median_period(t) -> float:
+    return float(np.median(np.diff(t))) if len(t) > 1 else float("nan")
+
+
+def _f(v):
+    if v is None:
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """The paired difference series and how it was obtained (see the module docstring)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    heading: np.ndarray
+    segments: list
+    gaps: list
+    method: str
+    tolerance_s: float
+    interpolation_variance_factor: float | None
+    time_offset_s: float | None
+    time_offset_sd_s: float | None
+    offset_applied_s: float
+    sync_variance: float | None
+    rejected: dict
+    used: dict = field(default_factory=dict)
+    max_gap_s: float = float("nan")
+    slower: str = "reference"
+    pair_dt_mean_s: float | None = None
+    pair_dt_max_s: float | None = None
+    rate: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        return int(self.x.size)
+
+    def moments(self) -> Moments:
+        return Moments.from_array(self.x)
+
+    def to_dict(self) -> dict:
+        m = self.moments() if self.n else Moments.empty()
+        var = m.var if self.n > 1 else float("nan")
+        return {
+            "n": self.n,
+            "mean_x": _f(m.mean) if self.n else None,
+            "var_x": _f(var),
+            "sd_x": _f(math.sqrt(var)) if math.isfinite(var) else None,
+            "method": self.method,
+            "slower": self.slower,
+            "tolerance_s": _f(self.tolerance_s),
+            "max_gap_s": _f(self.max_gap_s),
+            "interpolation_variance_factor": _f(self.interpolation_variance_factor),
+            "time_offset_s": _f(self.time_offset_s),
+            "time_offset_sd_s": _f(self.time_offset_sd_s),
+            "offset_applied_s": _f(self.offset_applied_s),
+            "sync_variance": _f(self.sync_variance),
+            "sync_fraction": _f(self.sync_variance / var) if self.sync_variance is not None and var > 0 else None,
+            "pair_dt_mean_s": _f(self.pair_dt_mean_s),
+            "pair_dt_max_s": _f(self.pair_dt_max_s),
+            "segments": [[int(a), int(b)] for a, b in self.segments],
+            "gaps": [{k: (_f(v) if isinstance(v, float) else v) for k, v in g.items()} for g in self.gaps],
+            "used": dict(self.used),
+            "rejected": {k: dict(v) for k, v in self.rejected.items()},
+        }
+
+    def __repr__(self) -> str:
+        sd = float(np.std(self.x, ddof=1)) if self.n > 1 else float("nan")
+        return (f"Alignment(n={self.n}, method={self.method}, mean={np.mean(self.x) if self.n else float('nan'):.4g}, "
+                f"sd={sd:.4g}, segments={len(self.segments)}, gaps={len(self.gaps)})")
+
+
+# --------------------------------------------------------------------------- correction table
+
+
+def read_correction(path):
+    """Read a per-rhumb correction table: columns heading (deg) and correction (deg).
+
+    The correction is *added* to the tested heading. Returns ``(headings_deg, corrections_deg)``
+    sorted by heading in [0, 360).
+    """
+    import polars as pl
+
+    path = str(path)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096).decode("utf-8", "replace")
+    except OSError as exc:
+        raise InputError(path, f"cannot open: {exc.strerror or exc}") from None
+    sep = "\t" if "\t" in head else (";" if ";" in head else ",")
+    first = head.splitlines()[0] if head.strip() else ""
+    has_header = any(c.strip() and not _isnum(c) for c in first.split(sep))
+    try:
+        df = pl.read_csv(path, has_header=has_header, separator=sep, infer_schema=False)
+    except Exception as exc:  # noqa: BLE001
+        raise InputError(path, f"cannot parse correction table: {exc}".splitlines()[0]) from None
+    if df.width < 2 or df.height == 0:
+        raise InputError(path, "correction table needs two columns: heading, correction")
+    h = df[:, 0].str.strip_chars().cast(pl.Float64, strict=False).to_numpy()
+    c = df[:, 1].str.strip_chars().cast(pl.Float64, strict=False).to_numpy()
+    bad = ~(np.isfinite(h) & np.isfinite(c))
+    if bad.any():
+        raise InputError(path, "non-numeric value in correction table", line=int(np.flatnonzero(bad)[0]) + 1 + has_header)
+    return _normalise_table(h, c, path)
+
+
+def _isnum(s):
+    try:
+        float(s)
+        return True
+    except ValueError:
+        return False
+
+
+def _normalise_table(h, c, path="<correction>"):
+    h = wrap360(np.asarray(h, dtype=float))
+    c = np.asarray(c, dtype=float)
+    order = np.argsort(h, kind="stable")
+    h, c = h[order], c[order]
+    if np.any(np.diff(h) == 0):
+        raise InputError(path, "correction table repeats a heading")
+    return h, c
+
+
+def apply_correction(heading, table):
+    """Tested heading plus the correction interpolated circularly (periodic in 360 deg).
+
+    ``table`` is ``(headings_deg, corrections_deg)``. Between the last and the first rhumb
+    the interpolation wraps through north.
+
+    Examples
+    --------
+    >>> apply_correction([0.0, 45.0, 350.0], ([0, 90, 180, 270], [1.0, 0.0, -1.0, 0.0])).round(6).tolist()
+    [1.0, 45.5, 350.888889]
+    """
+    hk, ck = _normalise_table(*table)
+    h = wrap360(np.asarray(heading, dtype=float))
+    corr = np.interp(h, hk, ck, period=360.0)
+    return wrap360(h + corr)
+
+
+# --------------------------------------------------------------------------- core pieces
+
+
+def _gap_intervals(t, max_gap):
+    """(start_time, end_time, index_before) of steps longer than max_gap."""
+    d = np.diff(t)
+    i = np.flatnonzero(d > max_gap)
+    return t[i], t[i + 1], i
+
+
+def _inside(t, gs, ge):
+    """Mask of t strictly inside any (gs, ge) interval (disjoint, sorted)."""
+    if gs.size == 0:
+        return np.zeros(t.shape, dtype=bool)
+    k = np.searchsorted(gs, t, side="left") - 1
+    ok = k >= 0
+    kk = np.maximum(k, 0)
+    return ok & (t > gs[kk]) & (t < ge[kk])
+
+
+def _nearest(ts, tf, tol, taken=None):
+    """Index of the nearest faster sample for each slower stamp (-1 if none within tol).
+
+    A faster sample claimed by several slower ones goes to the closest (ties: the earliest);
+    the others get -1. ``taken`` marks faster samples already used (then -1 as well).
+    """
+    n = ts.size
+    out = np.full(n, -1, dtype=np.int64)
+    if tf.size == 0 or n == 0:
+        return out, np.zeros(n)
+    j = np.searchsorted(tf, ts)
+    jl = np.clip(j - 1, 0, tf.size - 1)
+    jr = np.clip(j, 0, tf.size - 1)
+    dl = np.abs(ts - tf[jl])
+    dr = np.abs(tf[jr] - ts)
+    pick = np.where(dr < dl, jr, jl)
+    dist = np.minimum(dl, dr)
+    ok = dist <= tol
+    if taken is not None:
+        ok &= ~taken[pick]
+    cand = np.flatnonzero(ok)
+    if cand.size:
+        pj = pick[cand]
+        order = np.lexsort((cand, dist[cand], pj))
+        pj_o = pj[order]
+        first = np.ones(order.size, dtype=bool)
+        first[1:] = pj_o[1:] != pj_o[:-1]
+        win = cand[order[first]]
+        out[win] = pick[win]
+    return out, dist
+
+
+def _bracket(ts, tf, max_gap):
+    """Left bracket index j (tf[j] <= ts <= tf[j+1], step <= max_gap) or -1; and f in [0, 1]."""
+    n = ts.size
+    if tf.size < 2:
+        return np.full(n, -1, dtype=np.int64), np.zeros(n), np.zeros(n, dtype=bool)
+    j = np.searchsorted(tf, ts, side="right") - 1
+    inr = (j >= 0) & (ts <= tf[-1])
+    j = np.clip(j, 0, tf.size - 2)
+    step = tf[j + 1] - tf[j]
+    spans_gap = inr & (step > max_gap)
+    ok = inr & ~spans_gap
+    f = np.where(ok, (ts - tf[j]) / np.where(step > 0, step, 1.0), 0.0)
+    f = np.clip(f, 0.0, 1.0)
+    return np.where(ok, j, -1), f, spans_gap
+
+
+def _segments(tp, max_gap, gap_lists):
+    """[start, stop) index ranges of pairs not separated by a gap or a step > max_gap."""
+    n = tp.size
+    if n == 0:
+        return []
+    brk = np.diff(tp) > max_gap
+    for gs, ge in gap_lists:
+        if gs.size:
+            a = np.searchsorted(gs, tp[1:], side="left")
+            b = np.searchsorted(ge, tp[:-1], side="right")
+            brk |= a > b
+    cut = np.flatnonzero(brk) + 1
+    edges = np.concatenate([[0], cut, [n]])
+    return [(int(edges[i]), int(edges[i + 1])) for i in range(edges.size - 1)]
+
+
+def _rate(t, h):
+    """Heading rate (deg/s) at each sample: centred difference of the unwrapped heading."""
+    if t.size < 2:
+        return np.zeros(t.size)
+    return np.gradient(unwrap_deg(h), t)
+
+
+# --------------------------------------------------------------------------- offset
+
+
+def _grid_series(t, h, grid):
+    return np.interp(grid, t, unwrap_deg(h))
+
+
+def _offset_core(tt, ht, tr, hr, max_offset_s, blocks=8):
+    p_t, p_r = _median_period(tt), _median_period(tr)
+    g = max(p_t, p_r)
+    lo, hi = max(tt[0], tr[0]), min(tt[-1], tr[-1])
+    if not (g > 0) or hi - lo < 8 * g:
+        raise ValueError("overlap too short to estimate a clock offset")
+    n = int((hi - lo) / g)
+    if n > (1 << 18):  # a coarser grid is enough: the regression steps refine below the step
+        g = (hi - lo) / (1 << 18)
+        n = 1 << 18
+    grid = lo + g * np.arange(n)
+    ut = _grid_series(tt, ht, grid)
+    ur = _grid_series(tr, hr, grid)
+    rt = np.diff(ut) / g
+    rr = np.diff(ur) / g
+    # cells inside gaps carry no rate information
+    mask = np.ones(n - 1, dtype=bool)
+    for t in (tt, tr):
+        gs, ge, _ = _gap_intervals(t, 3.0 * max(p_t, p_r))
+        mid = grid[:-1] + g / 2
+        mask &= ~_inside(mid, gs - g, ge + g)
+    rt = np.where(mask, rt - rt[mask].mean(), 0.0)
+    rr = np.where(mask, rr - rr[mask].mean(), 0.0)
+    K = int(min(max_offset_s / g, n // 4))
+    if K < 2:
+        raise ValueError("search window too small for the sampling period")
+    m = 1 << int(np.ceil(np.log2(rt.size + K + 1)))
+    C = np.fft.irfft(np.fft.rfft(rt, m) * np.conj(np.fft.rfft(rr, m)), m)
+    lags = np.arange(-K, K + 1)
+    c = C[lags % m]
+    if not np.any(c > 0):
+        raise ValueError("no heading motion to correlate")
+    k = int(np.argmax(c))
+    if k == 0 or k == c.size - 1:
+        raise ValueError("correlation peak at the edge of the search window (+-max_offset_s)")
+    den = c[k - 1] - 2 * c[k] + c[k + 1]
+    delta = 0.5 * (c[k - 1] - c[k + 1]) / den if den < 0 else 0.0
+    d0 = (lags[k] + delta) * g
+
+    # Gauss-Newton steps: x(t) = u_t(t + d) - u_r(t) ~ a - eps * rate_r(t). The rate is a
+    # centred difference over +-0.5 s (at least one step) so that its noise does not
+    # attenuate the slope (errors in variables).
+    m = max(1, int(round(0.5 / g)))
+    rc = np.full(n, np.nan)
+    rc[m:-m] = (ur[2 * m:] - ur[:-2 * m]) / (2 * m * g)
+    ut_full = unwrap_deg(ht)
+    gap_t = _gap_intervals(tt, 3.0 * max(p_t, p_r))
+    base_ok = np.concatenate([mask, [False]]) & np.isfinite(rc)
+
+    def setup(dd):
+        xg = np.interp(grid + dd, tt, ut_full) - ur
+        ok = base_ok & (grid + dd >= tt[0]) & (grid + dd <= tt[-1])
+        ok &= ~_inside(grid + dd, gap_t[0] - g, gap_t[1] + g)
+        return xg, np.flatnonzero(ok)
+
+    def reg(xg, sel):
+        r = rc[sel]
+        x = xg[sel]
+        r0 = r - r.mean()
+        v = np.dot(r0, r0)
+        if v <= 0:
+            return np.nan
+        return -np.dot(r0, x - x.mean()) / v
+
+    d = d0
+    for _ in range(4):
+        xg, idx = setup(d)
+        if idx.size < 16:
+            raise ValueError("too few samples to estimate a clock offset")
+        eps = reg(xg, idx)
+        if not np.isfinite(eps):
+            raise ValueError("no heading motion to correlate")
+        d = d + eps
+        if abs(eps) < 1e-6 * g:
+            break
+    xg, idx = setup(d)
+    parts = np.array_split(idx, blocks)
+    ests = np.array([d + reg(xg, p) for p in parts if p.size >= 8])
+    ests = ests[np.isfinite(ests)]
+    sd = float(np.std(ests, ddof=1) / np.sqrt(ests.size)) if ests.size >= 3 else float("nan")
+    return float(d), sd
+
+
+def estimate_offset(tested: HeadingLog, reference: HeadingLog, *, max_offset_s=DEFAULT_MAX_OFFSET_S):
+    """Constant clock offset (tested clock - reference clock, seconds) and its sd.
+
+    Cross-correlation of heading rates on a common grid (step: the slower median period),
+    parabolic peak refinement, one regression step of x on the reference rate; the sd is the
+    batch-means spread over 8 contiguous blocks. Raises InputError when the logs do not allow
+    an estimate (too short, no heading motion, peak at the edge of +-max_offset_s).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from headcheck.readers import HeadingLog
+    >>> t = np.arange(0, 600, 0.1); h = lambda s: (100 + 20 * np.sin(s / 15)) % 360
+    >>> a = HeadingLog("a", t, h(t - 0.3), "csv", "h", t.size, {}, {}, {})
+    >>> b = HeadingLog("b", t, h(t), "csv", "h", t.size, {}, {}, {})
+    >>> round(estimate_offset(a, b)[0], 3)
+    0.3
+    """
+    try:
+        return _offset_core(tested.t, tested.heading, reference.t, reference.heading, max_offset_s)
+    except ValueError as exc:
+        raise InputError(f"{tested.path} vs {reference.path}", f"cannot estimate clock offset: {exc}") from None
+
+
+# --------------------------------------------------------------------------- align
+
+
+def _resolve_table(correction):
+    if correction is None:
+        return None
+    if isinstance(correction, (str, os.PathLike)):
+        return read_correction(correction)
+    h, c = correction
+    return _normalise_table(h, c)
+
+
+def _pair_core(ts, hs, tf, hf, *, slow_is_tested, tol, max_gap, interpolate, lo, hi,
+               taken_f=None):
+    """Pair slower samples (ts, hs) with faster ones (tf, hf).
+
+    Returns dict with: sel (indices of paired slow samples), jf (faster index: nearest, or left
+    bracket), x, tp (pair time on the tested clock), h_ref, dt (tested - reference stamp),
+    wfactor, used_f (bool mask of faster samples used), status_s (0 used, 1 outside, 2 in_gap,
+    3 unpaired).
+    """
+    ns, nf = ts.size, tf.size
+    status = np.full(ns, 3, dtype=np.int8)
+    outside = (ts < lo) | (ts > hi)
+    status[outside] = 1
+    gs_f, ge_f, _ = _gap_intervals(tf, max_gap)
+    used_f = np.zeros(nf, dtype=bool)
+    if interpolate:
+        j, f, spans = _bracket(ts, tf, max_gap)
+        ok = (j >= 0) & ~outside
+        sel = np.flatnonzero(ok)
+        jj = j[sel]
+        ff = f[sel]
+        hv = wrap360(hf[jj] + ff * wrap180(hf[jj + 1] - hf[jj]))
+        used_f[jj] = True
+        used_f[jj + 1] |= ff > 0
+        wf = (1 - ff) ** 2 + ff ** 2
+        ff_out = ff
+        dt = np.zeros(sel.size)
+        status[(spans | _inside(ts, gs_f, ge_f)) & ~outside & ~ok] = 2
+        hs_sel = hs[sel]
+        tp_slow = ts[sel]
+        jf = jj
+    else:
+        j, dist = _nearest(ts, tf, tol, taken_f)
+        ok = (j >= 0) & ~outside
+        sel = np.flatnonzero(ok)
+        jf = j[sel]
+        hv = hf[jf]
+        used_f[jf] = True
+        wf = None
+        ff_out = None
+        dt_sf = ts[sel] - tf[jf]  # slow - fast
+        dt = dt_sf if slow_is_tested else -dt_sf
+        status[_inside(ts, gs_f, ge_f) & ~outside & ~ok] = 2
+        hs_sel = hs[sel]
+        tp_slow = ts[sel]
+    status[sel] = 0
+    if slow_is_tested:
+        x = wrap180(hs_sel - hv)
+        h_ref = hv
+        tp = tp_slow
+    else:
+        x = wrap180(hv - hs_sel)
+        h_ref = hs_sel
+        tp = tp_slow if interpolate else tf[jf]
+    return dict(sel=sel, jf=jf, x=np.asarray(x, dtype=float), tp=tp, h_ref=np.asarray(h_ref, dtype=float),
+                dt=dt, wfactor=wf, ff=ff_out, used_f=used_f, status_s=status, gaps_f=(gs_f, ge_f))
+
+
+_STATUS = {1: "outside_overlap", 2: "in_gap", 3: "unpaired"}
+
+
+def _count_status(status):
+    return {name: int(np.count_nonzero(status == code)) for code, name in _STATUS.items()
+            if np.count_nonzero(status == code)}
+
+
+def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_gap_s=None,
+          offset="none", interpolate=False, correction=None, max_offset_s=DEFAULT_MAX_OFFSET_S) -> Alignment:
+    """Pair two heading logs into x = tested - reference, wrapped to (-180, 180] degrees.
+
+    Parameters
+    ----------
+    tested, reference : HeadingLog
+    tolerance_s : float, optional
+        Largest stamp difference of a pair (nearest pairing). Default: 0.5 x the faster
+        channel's median period.
+    max_gap_s : float, optional
+        A step longer than this in either channel is a gap (never bridged). Default: 3 x the
+        slower channel's median period.
+    offset : "none" | "auto" | float
+        Clock offset (tested - reference, s) to apply. "none" (default) estimates and reports
+        it but does not apply it; "auto" applies the estimate; a number is applied as given.
+    interpolate : bool
+        Interpolate the faster channel at the slower one's stamps (reports the variance factor).
+    correction : (headings, corrections) or path, optional
+        Per-rhumb correction added to the tested heading before differencing.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from headcheck.readers import HeadingLog
+    >>> t = np.arange(10.0)
+    >>> a = HeadingLog("a", t, np.full(10, 0.2), "csv", "h", 10, {}, {}, {})
+    >>> b = HeadingLog("b", t, np.full(10, 359.9), "csv", "h", 10, {}, {}, {})
+    >>> al = align(a, b)
+    >>> al.x.round(6).tolist()[:3], al.method, len(al.segments)
+    ([0.3, 0.3, 0.3], 'nearest', 1)
+    """
+    for log in (tested, reference):
+        if log.t.size < 2:
+            raise InputError(log.path, f"too few samples to align ({log.t.size})")
+    table = _resolve_table(correction)
+    ht = apply_correction(tested.heading, table) if table is not None else tested.heading
+    tested_c = HeadingLog(tested.path, tested.t, ht, tested.format, tested.source, tested.lines,
+                          tested.rejected, tested.first_bad, tested.skipped, tested.address, tested.time_basis)
+    # clock offset
+    est, est_sd = None, None
+    try:
+        est, est_sd = _offset_core(tested.t, ht, reference.t, reference.heading, max_offset_s)
+        est_sd = est_sd if math.isfinite(est_sd) else None
+    except ValueError:
+        est, est_sd = None, None
+    if isinstance(offset, str):
+        if offset == "none":
+            applied = 0.0
+        elif offset == "auto":
+            if est is None:
+                raise InputError(f"{tested.path} vs {reference.path}", "offset='auto' but the clock offset cannot be estimated")
+            applied = float(est)
+        else:
+            raise ValueError(f"offset must be 'none', 'auto' or seconds, got {offset!r}")
+    else:
+        applied = float(offset)
+    tt = tested.t - applied
+    tr = reference.t
+    p_t, p_r = _median_period(tt), _median_period(tr)
+    slow_is_tested = p_t > p_r
+    p_fast, p_slow = (p_r, p_t) if slow_is_tested else (p_t, p_r)
+    tol = DEFAULT_TOL_FRACTION * p_fast if tolerance_s is None else float(tolerance_s)
+    max_gap = DEFAULT_GAP_PERIODS * p_slow if max_gap_s is None else float(max_gap_s)
+    if not (tol >= 0 and max_gap > 0):
+        raise ValueError("tolerance_s must be >= 0 and max_gap_s > 0")
+    lo = max(tt[0], tr[0]) - tol
+    hi = min(tt[-1], tr[-1]) + tol
+    if hi < lo + tol * 2 or (tt[-1] < tr[0] - tol) or (tr[-1] < tt[0] - tol):
+        raise InputError(f"{tested.path} vs {reference.path}",
+                         f"no time overlap: tested {tt[0]:.3f}..{tt[-1]:.3f} s, reference {tr[0]:.3f}..{tr[-1]:.3f} s"
+                         + (f" (after applied offset {applied:+.3f} s)" if applied else ""))
+    if slow_is_tested:
+        ts, hs, tf, hf = tt, ht, tr, reference.heading
+    else:
+        ts, hs, tf, hf = tr, reference.heading, tt, ht
+    r = _pair_core(ts, hs, tf, hf, slow_is_tested=slow_is_tested, tol=tol, max_gap=max_gap,
+                   interpolate=interpolate, lo=lo, hi=hi)
+    if r["sel"].size == 0:
+        raise InputError(f"{tested.path} vs {reference.path}",
+                         f"no sample pairs within tolerance {tol:.4g} s (median periods: tested {p_t:.4g} s, reference {p_r:.4g} s)")
+    # accounting for the faster channel
+    gs_s, ge_s, _ = _gap_intervals(ts, max_gap)
+    st_f = np.full(tf.size, 3, dtype=np.int8)
+    st_f[(tf < lo) | (tf > hi)] = 1
+    st_f[(st_f == 3) & _inside(tf, gs_s, ge_s)] = 2
+    st_f[r["used_f"]] = 0
+    st_s = r["status_s"]
+    cnt_s, cnt_f = _count_status(st_s), _count_status(st_f)
+    used_s, used_f = int(np.count_nonzero(st_s == 0)), int(np.count_nonzero(st_f == 0))
+    names = ("tested", "reference") if slow_is_tested else ("reference", "tested")
+    cnt = {names[0]: cnt_s, names[1]: cnt_f}
+    used = {names[0]: used_s, names[1]: used_f}
+    rejected = {}
+    for name, log in (("tested", tested), ("reference", reference)):
+        d = dict(log.rejected)
+        for k, v in cnt[name].items():
+            d[k] = d.get(k, 0) + v
+        rejected[name] = d
+    # gaps report (within the overlap)
+    gaps = []
+    for name, t, p in (("tested", tt, p_t), ("reference", tr, p_r)):
+        gs, ge, _ = _gap_intervals(t, max_gap)
+        for a, b in zip(gs, ge):
+            if b < lo or a > hi:
+                continue
+            gaps.append({"channel": name, "start_s": float(a), "end_s": float(b), "duration_s": float(b - a),
+                         "samples_lost": int(max(round((b - a) / p) - 1, 0))})
+    gaps.sort(key=lambda g: g["start_s"])
+    tp = r["tp"]
+    segs = _segments(r["tp"] if not slow_is_tested else r["tp"], max_gap,
+                     [(gs_s, ge_s), r["gaps_f"]])
+    # heading rate of the reference at each pair
+    rate_r = _rate(tr, reference.heading)
+    if slow_is_tested:
+        ridx = r["jf"]
+    else:
+        ridx = r["sel"]
+    rate = rate_r[ridx]
+    wf = r["wfactor"]
+    factor = float(np.mean(wf)) if wf is not None else None
+    dt = r["dt"]
+    sync = None
+    if est is not None:
+        delta = est - applied
+        e = dt - delta
+        s = rate * e
+        sync = float(np.var(s, ddof=1) if s.size > 1 else 0.0) + float(np.mean(rate ** 2)) * (est_sd or 0.0) ** 2
+    return Alignment(
+        t=tp + 0.0, x=r["x"], heading=r["h_ref"], segments=segs, gaps=gaps,
+        method="interp" if interpolate else "nearest", tolerance_s=float(tol),
+        interpolation_variance_factor=factor, time_offset_s=est, time_offset_sd_s=est_sd,
+        offset_applied_s=applied, sync_variance=sync, rejected=rejected, used=used,
+        max_gap_s=float(max_gap), slower="tested" if slow_is_tested else "reference",
+        pair_dt_mean_s=float(np.mean(dt)) if dt.size else None,
+        pair_dt_max_s=float(np.max(np.abs(dt))) if dt.size else None, rate=rate,
+    )
+
+
+# --------------------------------------------------------------------------- streaming
+
+
+@dataclass(frozen=True)
+class StreamResult:
+    """Moments of x over two logs read chunk by chunk, with the same accounting as align()."""
+
+    moments: Moments
+    n_segments: int
+    gaps: list
+    method: str
+    tolerance_s: float
+    max_gap_s: float
+    offset_applied_s: float
+    slower: str
+    used: dict
+    rejected: dict
+    interpolation_variance_factor: float | None
+    tested: dict
+    reference: dict
+    peak_buffer: int
+
+    def to_dict(self) -> dict:
+        return {
+            "moments": self.moments.to_dict(),
+            "n_segments": self.n_segments,
+            "gaps": list(self.gaps),
+            "method": self.method,
+            "tolerance_s": _f(self.tolerance_s),
+            "max_gap_s": _f(self.max_gap_s),
+            "offset_applied_s": _f(self.offset_applied_s),
+            "slower": self.slower,
+            "used": dict(self.used),
+            "rejected": {k: dict(v) for k, v in self.rejected.items()},
+            "interpolation_variance_factor": _f(self.interpolation_variance_factor),
+            "tested": self.tested,
+            "reference": self.reference,
+            "peak_buffer": self.peak_buffer,
+        }
+
+    def __repr__(self) -> str:
+        return f"StreamResult({self.moments!r}, segments={self.n_segments}, gaps={len(self.gaps)})"
+
+
+class _Chan:
+    """A buffered channel of a stream."""
+
+    def __init__(self, it, shift):
+        self.it = iter(it)
+        self.shift = shift
+        self.t = np.zeros(0)
+        self.h = np.zeros(0)
+        self.flag = np.zeros(0, dtype=bool)  # used / taken
+        self.done = False
+        self.first = None
+        self.last_seen = None
+        self.gs: list = []
+        self.ge: list = []
+        self.period = None
+
+    def pull(self, max_gap=None):
+        try:
+            t, h = next(self.it)
+        except StopIteration:
+            self.done = True
+            return False
+        t = t - self.shift
+        if self.first is None:
+            self.first = float(t[0])
+            if t.size > 1:
+                self.period = _median_period(t)
+        if max_gap is not None:
+            self._gaps(t, max_gap)
+        self.last_seen = float(t[-1])
+        self.t = np.concatenate([self.t, t])
+        self.h = np.concatenate([self.h, h])
+        self.flag = np.concatenate([self.flag, np.zeros(t.size, dtype=bool)])
+        return True
+
+    def _gaps(self, t, max_gap):
+        tt = t if self.last_seen is None else np.concatenate([[self.last_seen], t])
+        gs, ge, _ = _gap_intervals(tt, max_gap)
+        self.gs.extend(gs.tolist())
+        self.ge.extend(ge.tolist())
+
+    @property
+    def last(self):
+        return self.t[-1] if self.t.size else (self.last_seen if self.last_seen is not None else -np.inf)
+
+    def gap_arrays(self):
+        return np.asarray(self.gs, dtype=float), np.asarray(self.ge, dtype=float)
+
+
+def stream_moments(tested_path, reference_path, *, tolerance_s=None, max_gap_s=None, offset_s=0.0,
+                   interpolate=False, tested_kw=None, reference_kw=None, chunk_bytes=8 << 20) -> StreamResult:
+    """Align two large logs chunk by chunk and accumulate the moments of x.
+
+    Memory does not grow with file length: each channel keeps one chunk plus a tail of
+    ``3 tolerance + 2 max_gap`` seconds carried across chunk boundaries. The pairing rules are
+    those of :func:`align` (same core), so the moments equal the in-memory ones to rounding
+    when the same ``tolerance_s`` and ``max_gap_s`` are used; the defaults are derived from
+    the median periods of the *first chunk* of each file. The offset is applied as given
+    (no estimation in streaming: estimate it with :func:`estimate_offset` on a part).
+    """
+    from .readers import HeadingChunks
+
+    tk = dict(tested_kw or {})
+    rk = dict(reference_kw or {})
+    rt = HeadingChunks(tested_path, chunk_bytes=chunk_bytes, **tk)
+    rr = HeadingChunks(reference_path, chunk_bytes=chunk_bytes, **rk)
+    A = _Chan(rt, float(offset_s))
+    B = _Chan(rr, 0.0)
+    A.pull()
+    B.pull()
+    if A.first is None or B.first is None:
+        raise InputError(f"{tested_path} vs {reference_path}", "a log has no samples")
+    p_t, p_r = A.period or np.nan, B.period or np.nan
+    slow_is_tested = p_t > p_r
+    S, F = (A, B) if slow_is_tested else (B, A)
+    p_fast, p_slow = (p_r, p_t) if slow_is_tested else (p_t, p_r)
+    tol = DEFAULT_TOL_FRACTION * p_fast if tolerance_s is None else float(tolerance_s)
+    max_gap = DEFAULT_GAP_PERIODS * p_slow if max_gap_s is None else float(max_gap_s)
+    # gaps of the first chunks
+    for C in (A, B):
+        C.last_seen = None
+        C._gaps(C.t, max_gap)
+        C.last_seen = float(C.t[-1])
+    guard = 3.0 * tol + 2.0 * max_gap + 1e-9
+    lo = max(A.first, B.first) - tol
+    mom = Moments.empty()
+    cnt_s: dict = {}
+    cnt_f: dict = {}
+    used_s = used_f = 0
+    n_seg = 0
+    last_tp = None
+    wsum = 0.0
+    peak = 0
+
+    def add(d, st):
+        for k, v in _count_status(st).items():
+            d[k] = d.get(k, 0) + v
+
+    def classify_f(tf, flag, hi):
+        st = np.full(tf.size, 3, dtype=np.int8)
+        st[(tf < lo) | (tf > hi)] = 1
+        gs, ge = S.gap_arrays()
+        st[(st == 3) & _inside(tf, gs, ge)] = 2
+        st[flag] = 0
+        return st
+
+    while True:
+        # keep both channels ahead of the cutoff
+        while not (S.done and F.done):
+            need_s = not S.done and (F.done or S.last <= F.last)
+            C = S if need_s else F
+            if C.done:
+                C = F if C is S else S
+            C.pull(max_gap)
+            if (S.done or S.last - guard > (F.last if not F.done else -np.inf)) and \
+               (F.done or F.last - guard > (S.last if not S.done else -np.inf)):
+                break
+            if (not S.done and not F.done and min(S.last, F.last) - guard > (S.t[0] if S.t.size else np.inf)):
+                break
+        final = S.done and F.done
+        lasts = [C.last for C in (S, F) if not C.done]
+        cutoff = np.inf if final else min(lasts) - guard
+        hi = np.inf
+        for C, O in ((S, F), (F, S)):
+            if C.done and (O.done or O.last_seen >= C.last_seen):
+                hi = min(hi, C.last_seen + tol)
+        peak = max(peak, S.t.size + F.t.size)
+        if S.t.size:
+            r = _pair_core(S.t, S.h, F.t, F.h, slow_is_tested=slow_is_tested, tol=tol, max_gap=max_gap,
+                           interpolate=interpolate, lo=lo, hi=hi, taken_f=None if interpolate else F.flag)
+            fin_s = S.t < cutoff
+            pm = fin_s[r["sel"]]
+            x = r["x"][pm]
+            jf = r["jf"][pm]
+            if interpolate:
+                F.flag[jf] = True
+                ff = r["ff"][pm]
+                F.flag[jf[ff > 0] + 1] = True
+                wsum += float(np.sum(r["wfactor"][pm]))
+            else:
+                F.flag[jf] = True
+            mom = mom.merge(Moments.from_array(x))
+            tp = r["tp"][pm]
+            if tp.size:
+                gsa, gea = S.gap_arrays()
+                gfa, gfe = F.gap_arrays()
+                tpp = tp if last_tp is None else np.concatenate([[last_tp], tp])
+                segs = _segments(tpp, max_gap, [(gsa, gea), (gfa, gfe)])
+                n_seg += len(segs) - (0 if last_tp is None else 1)
+                last_tp = float(tp[-1])
+            st = r["status_s"][fin_s]
+            used_s += int(np.count_nonzero(st == 0))
+            add(cnt_s, st)
+            keep = ~fin_s
+            S.t, S.h, S.flag = S.t[keep], S.h[keep], S.flag[keep]
+        # drop faster samples no longer needed (keep one before the window for gap detection)
+        if final:
+            k = F.t.size
+        else:
+            k = max(int(np.searchsorted(F.t, cutoff - guard)) - 1, 0)
+        if k:
+            st = classify_f(F.t[:k], F.flag[:k], hi)
+            used_f += int(np.count_nonzero(st == 0))
+            add(cnt_f, st)
+            F.t, F.h, F.flag = F.t[k:], F.h[k:], F.flag[k:]
+        if final:
+            break
+    names = ("tested", "reference") if slow_is_tested else ("reference", "tested")
+    sum_t, sum_r = rt.summary(), rr.summary()
+    rejected = {}
+    for name, summ, cnt in (("tested", sum_t, None), ("reference", sum_r, None)):
+        d = dict(summ.rejected)
+        for k2, v in (cnt_s if names[0] == name else cnt_f).items():
+            d[k2] = d.get(k2, 0) + v
+        rejected[name] = d
+    used = {names[0]: used_s, names[1]: used_f}
+    hi = min(S.last_seen, F.last_seen) + tol
+    gaps = []
+    for name, C, p in (("tested", A, p_t), ("reference", B, p_r)):
+        for a, b in zip(C.gs, C.ge):
+            if b < lo or a > hi:
+                continue
+            gaps.append({"channel": name, "start_s": float(a), "end_s": float(b), "duration_s": float(b - a),
+                         "samples_lost": int(max(round((b - a) / p) - 1, 0))})
+    gaps.sort(key=lambda g: g["start_s"])
+    if mom.n == 0:
+        raise InputError(f"{tested_path} vs {reference_path}", "no sample pairs (no time overlap or no match within tolerance)")
+    return StreamResult(moments=mom, n_segments=n_seg, gaps=gaps, method="interp" if interpolate else "nearest",
+                        tolerance_s=tol, max_gap_s=max_gap, offset_applied_s=float(offset_s),
+                        slower="tested" if slow_is_tested else "reference", used=used, rejected=rejected,
+                        interpolation_variance_factor=(wsum / mom.n) if interpolate else None,
+                        tested=sum_t.to_dict(), reference=sum_r.to_dict(), peak_buffer=peak)

@@ -1,0 +1,308 @@
+"""Tests of headcheck.align: wrap, pairing vs interpolation, gaps, clock offset, accounting, streaming."""
+
+from __future__ import annotations
+
+from functools import reduce
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from headcheck.align import align, apply_correction, estimate_offset, read_correction, stream_moments
+from headcheck.errors import InputError
+from headcheck.readers import HeadingLog, read_heading
+
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+REAL = SHARED / "data" / "openrvdas-SKQ201822S"
+needs_real = pytest.mark.skipif(not REAL.is_dir(), reason=f"shared real data not found at {REAL}")
+
+ALIGN_REASONS = ("outside_overlap", "in_gap", "unpaired")
+
+
+def log(t, h, name="log"):
+    t = np.asarray(t, dtype=float)
+    return HeadingLog(name, t, np.mod(np.asarray(h, dtype=float), 360.0), "csv", "heading", t.size, {}, {}, {})
+
+
+def accounted(al, tested, reference):
+    for name, lg in (("tested", tested), ("reference", reference)):
+        lost = sum(al.rejected[name].get(k, 0) for k in ALIGN_REASONS)
+        if al.used[name] + lost != lg.t.size:
+            return False
+    return True
+
+
+def ship(t, rng=None):
+    """A smooth heading history (deg) with turns, crossing north."""
+    return 350.0 + 15.0 * np.sin(2 * np.pi * t / 240.0) + 6.0 * np.sin(2 * np.pi * t / 41.0 + 1.0)
+
+
+# --------------------------------------------------------------------------- wrap
+
+
+def test_north_crossing_has_no_outliers():
+    rng = np.random.default_rng(1)
+    sig = 0.02
+    tt = np.arange(0, 600, 0.1)
+    tr = tt + 0.05  # reference stamps half way between the tested ones
+    a = log(tt, ship(tt) + rng.normal(0, sig, tt.size), "tested")
+    b = log(tr, ship(tr) + rng.normal(0, sig, tr.size), "reference")
+    assert np.any(a.heading > 359) and np.any(a.heading < 1)  # really crosses north
+    for kw in ({}, {"interpolate": True}, {"interpolate": True, "offset": "auto"}):
+        al = align(a, b, **kw)
+        # |x| is bounded by noise plus rate x stamp mismatch (<= 1.1 deg/s x 0.05 s): no 360 jumps
+        assert np.max(np.abs(al.x)) < 0.2, kw
+        assert np.all((al.x > -180) & (al.x <= 180))
+    naive = np.interp(tr, tt, a.heading) - b.heading  # what a heading-unaware pipeline does
+    assert np.max(np.abs(naive)) > 90
+
+
+# --------------------------------------------------------------------------- sigma is not shrunk / factor
+
+
+def test_pairing_without_interpolation_keeps_variance():
+    rng = np.random.default_rng(2)
+    n, s_t, s_r = 40000, 0.10, 0.05
+    t = np.arange(n) * 0.1
+    h0 = np.cumsum(rng.normal(0, 0.02, n)) + 180.0  # true heading, slow random walk
+    # same stamps up to small jitter (well inside tolerance)
+    a = log(t + rng.uniform(-0.005, 0.005, n), h0 + rng.normal(0, s_t, n))
+    b = log(t, h0 + rng.normal(0, s_r, n))
+    al = align(a, b, tolerance_s=0.02)
+    assert al.n == n and al.interpolation_variance_factor is None
+    D = s_t**2 + s_r**2
+    se = D * np.sqrt(2.0 / n)  # SE of a normal sample variance
+    # jitter adds rate x dt: var(rate) * var(dt) = (0.02^2/0.1^2... ) is < 1e-6 deg^2, far below se
+    assert abs(np.var(al.x, ddof=1) - D) < 4 * se
+
+
+@pytest.mark.parametrize("f", [0.3, 0.5])
+def test_interpolation_variance_factor(f):
+    rng = np.random.default_rng(3)
+    n, T, s_t, s_r = 40000, 0.1, 0.10, 0.02
+    tt = np.arange(n) * T
+    tr = (np.arange(n - 1) + f) * T
+    a = log(tt, 100.0 + 0.05 * tt + rng.normal(0, s_t, n))  # linear heading: interpolation exact for the signal
+    b = log(tr, 100.0 + 0.05 * tr + rng.normal(0, s_r, tr.size))
+    al = align(a, b, interpolate=True)
+    k = (1 - f) ** 2 + f**2
+    assert al.method == "interp" and al.interpolation_variance_factor == pytest.approx(k, rel=1e-9)
+    D = k * s_t**2 + s_r**2
+    g1 = s_t**2 * f * (1 - f)  # lag-1 autocovariance of interpolated noise (MA(1))
+    se = np.sqrt(2.0 / al.n * (D**2 + 2 * g1**2))
+    assert abs(np.var(al.x, ddof=1) - D) < 4 * se
+    # nearest pairing on the same data does not shrink sigma_t
+    near = align(a, b, tolerance_s=0.5 * T)
+    D0 = s_t**2 + s_r**2
+    assert abs(np.var(near.x, ddof=1) - D0) < 4 * D0 * np.sqrt(2.0 / near.n)
+
+
+# --------------------------------------------------------------------------- gaps and accounting
+
+
+@pytest.mark.parametrize("interpolate", [False, True])
+def test_gap_splits_and_is_counted(interpolate):
+    t = np.arange(1000.0)
+    keep = (t < 300) | (t >= 320)  # 20 tested samples lost, t = 300..319
+    a = log(t[keep], 10 + 0.01 * t[keep], "tested")
+    b = log(t + 0.1, 10 + 0.01 * (t + 0.1), "reference")
+    al = align(a, b, interpolate=interpolate)
+    assert al.gaps == [{"channel": "tested", "start_s": 299.0, "end_s": 320.0, "duration_s": 21.0, "samples_lost": 20}]
+    assert len(al.segments) == 2
+    s0, s1 = al.segments
+    assert al.t[s0[1] - 1] < 300 and al.t[s1[0]] > 319
+    assert al.rejected["reference"]["in_gap"] == 20 if not interpolate else al.rejected["reference"]["in_gap"] >= 20
+    assert accounted(al, a, b)
+    # no pair straddles the gap
+    assert not np.any((al.t > 299.5) & (al.t < 319.5))
+
+
+@given(st.lists(st.tuples(st.integers(0, 400), st.integers(1, 30)), max_size=4),
+       st.lists(st.tuples(st.integers(0, 400), st.integers(1, 30)), max_size=4),
+       st.floats(0.3, 3.0), st.floats(-20, 20), st.booleans())
+@settings(max_examples=60, deadline=None)
+def test_every_sample_accounted(holes_a, holes_b, period_b, shift, interpolate):
+    ta = np.arange(0, 400, 1.0)
+    tb = np.arange(0, 400, period_b) + shift
+    ma = np.ones(ta.size, bool)
+    for s, L in holes_a:
+        ma[s: s + L] = False
+    mb = np.ones(tb.size, bool)
+    for s, L in holes_b:
+        i = int(s / period_b)
+        mb[i: i + L] = False
+    ta, tb = ta[ma], tb[mb]
+    if ta.size < 2 or tb.size < 2:
+        return
+    a, b = log(ta, 359.5 + 0.01 * ta), log(tb, 359.5 + 0.01 * tb)
+    try:
+        al = align(a, b, interpolate=interpolate)
+    except InputError:
+        return
+    assert accounted(al, a, b)
+    assert sum(b - a for a, b in al.segments) == al.n
+    assert np.all(np.diff(al.t) > 0)
+
+
+def test_bad_inputs_raise():
+    t = np.arange(100.0)
+    a = log(t, 10 + 0 * t, "tested.nmea")
+    b = log(t + 1000, 10 + 0 * t, "reference.csv")
+    with pytest.raises(InputError, match=r"tested.nmea vs reference.csv: no time overlap"):
+        align(a, b)
+    with pytest.raises(InputError, match="too few samples"):
+        align(log([1.0], [2.0], "one.csv"), b)
+
+
+# --------------------------------------------------------------------------- clock offset
+
+
+@pytest.mark.parametrize("seed,d", [(4, 0.237), (5, -1.61)])
+def test_offset_recovered_within_uncertainty(seed, d):
+    rng = np.random.default_rng(seed)
+    t = np.arange(0, 3600, 0.1)
+    # tested clock runs d ahead: its stamp t shows the heading of true time t - d
+    a = log(t, ship(t - d) + rng.normal(0, 0.05, t.size), "tested")
+    b = log(t + 0.03, ship(t + 0.03) + rng.normal(0, 0.05, t.size), "reference")
+    est, sd = estimate_offset(a, b)
+    assert 0 < sd < 0.02
+    assert abs(est - d) < 3.5 * sd  # |z| < 3.5 for a correct sd
+    none = align(a, b)
+    assert none.offset_applied_s == 0.0 and none.time_offset_s == pytest.approx(est)
+    auto = align(a, b, offset="auto", interpolate=True)
+    assert auto.offset_applied_s == pytest.approx(est)
+    # synchronisation dominates var(x) before the offset is applied, not after
+    assert none.sync_variance > 0.5 * np.var(none.x)
+    assert auto.sync_variance < 0.05 * np.var(auto.x)
+    assert np.var(auto.x) < 0.5 * np.var(none.x)
+
+
+def test_float_offset_applied():
+    t = np.arange(0, 600, 0.5)
+    a = log(t + 2.0, ship(t), "tested")
+    b = log(t, ship(t), "reference")
+    al = align(a, b, offset=2.0)
+    np.testing.assert_allclose(al.x, 0.0, atol=1e-9)
+
+
+# --------------------------------------------------------------------------- correction
+
+
+def test_correction_is_periodic(tmp_path):
+    p = tmp_path / "corr.csv"
+    p.write_text("heading,correction\n0,1.0\n90,0.0\n180,-1.0\n270,0.0\n")
+    table = read_correction(p)
+    # between 270 (0.0) and 360 = 0 (1.0): linear through north
+    np.testing.assert_allclose(apply_correction([315.0, 359.0, 0.0, 360.0], table),
+                               [315.5, (359 + 89 / 90) % 360, 1.0, 1.0])
+    rng = np.random.default_rng(6)
+    t = np.arange(0, 3000, 1.0)
+    h = (t * 0.3) % 360  # turning circle: every heading visited
+    rh = np.arange(0, 360, 10.0)
+    err = 0.5 * np.cos(np.radians(h))  # heading-dependent error of the tested channel
+    a = log(t, h + err + rng.normal(0, 0.01, t.size))
+    b = log(t, h)
+    raw = align(a, b)
+    cor = align(a, b, correction=(rh, -0.5 * np.cos(np.radians(rh))))
+    assert np.var(raw.x) > 0.1 and np.var(cor.x) < 2e-4
+
+
+# --------------------------------------------------------------------------- streaming
+
+
+def _xor(body):
+    return "%02X" % reduce(lambda x, y: x ^ y, body.encode(), 0)
+
+
+def _write_pair(tmp_path, seconds, seed=7):
+    rng = np.random.default_rng(seed)
+    t = np.arange(0, seconds, 0.1)
+    lose = (t > seconds * 0.4) & (t < seconds * 0.4 + 3.0)  # a 3 s dropout in the tested log
+    ta, ha = t[~lose], (ship(t[~lose]) + rng.normal(0, 0.03, (~lose).sum())) % 360
+    lines = []
+    for i, (ti, hi) in enumerate(zip(ta, ha)):
+        body = f"HEHDT,{hi:.3f},T"
+        cs = _xor(body) if i % 997 else "00"  # some bad checksums
+        lines.append(f"{1.7e9 + ti:.3f},${body}*{cs}")
+        if i % 5 == 0:
+            lines.append(f"{1.7e9 + ti + 0.01:.3f},$TIROT,1.0,A*{_xor('TIROT,1.0,A')}")
+    pa = tmp_path / f"tested_{seconds}.nmea"
+    pa.write_text("\n".join(lines) + "\n")
+    tb = np.arange(0.04, seconds + 5, 0.2)
+    hb = (ship(tb) + rng.normal(0, 0.02, tb.size)) % 360
+    pb = tmp_path / f"reference_{seconds}.csv"
+    pb.write_text("time,heading\n" + "".join(f"{1.7e9 + x:.3f},{y:.4f}\n" for x, y in zip(tb, hb)))
+    return pa, pb
+
+
+@pytest.mark.parametrize("interpolate", [False, True])
+def test_streaming_equals_in_memory(tmp_path, interpolate):
+    pa, pb = _write_pair(tmp_path, 900)
+    a, b = read_heading(pa), read_heading(pb)
+    al = align(a, b, interpolate=interpolate)
+    sr = stream_moments(pa, pb, tolerance_s=al.tolerance_s, max_gap_s=al.max_gap_s, interpolate=interpolate,
+                        chunk_bytes=20000)
+    m = al.moments()
+    assert sr.moments.n == m.n == al.n
+    assert sr.moments.mean == pytest.approx(m.mean, rel=1e-9, abs=1e-12)
+    for k in ("m2", "m3", "m4"):
+        assert getattr(sr.moments, k) == pytest.approx(getattr(m, k), rel=1e-8, abs=1e-15)
+    assert sr.used == al.used and sr.rejected == al.rejected
+    assert sr.n_segments == len(al.segments) == 2 and sr.gaps == al.gaps
+    if interpolate:
+        assert sr.interpolation_variance_factor == pytest.approx(al.interpolation_variance_factor, rel=1e-9)
+
+
+def test_streaming_memory_flat(tmp_path):
+    """The carried buffer does not grow with file length (samples held, not timing)."""
+    short = stream_moments(*_write_pair(tmp_path, 300), chunk_bytes=16384)
+    long = stream_moments(*_write_pair(tmp_path, 1500), chunk_bytes=16384)
+    assert long.moments.n > 4 * short.moments.n
+    assert long.peak_buffer <= short.peak_buffer * 1.2 + 50
+
+
+# --------------------------------------------------------------------------- real data
+
+
+def _hdt_direct(path):
+    """Independent parse: stamp and heading of every $HEHDT line with the stdlib."""
+    import datetime as dt
+
+    t, h = [], []
+    for ln in open(path):
+        stamp, sent = ln.split()
+        if sent.startswith("$HEHDT"):
+            t.append(dt.datetime.fromisoformat(stamp.replace("Z", "+00:00")).timestamp())
+            h.append(float(sent.split(",")[1]))
+    return np.array(t), np.array(h)
+
+
+@needs_real
+def test_real_gyro_pair():
+    g1p, g2p = REAL / "SKQ201822S_gyro_1-2018-12-06", REAL / "SKQ201822S_gyro_2-2018-12-06"
+    g1, g2 = read_heading(g1p), read_heading(g2p)
+    al = align(g1, g2)
+    t1, h1 = _hdt_direct(g1p)
+    t2, h2 = _hdt_direct(g2p)
+    # both gyros send at 2 Hz with stamps ~0.04 s apart: pairs are line by line
+    assert np.max(np.abs(t1 - t2)) < 0.1
+    x = ((h1 - h2 + 180) % 360) - 180
+    assert al.n == x.size == 2000 and len(al.segments) == 1 and al.gaps == []
+    assert np.mean(al.x) == pytest.approx(np.mean(x), abs=1e-9)
+    assert np.std(al.x, ddof=1) == pytest.approx(np.std(x, ddof=1), rel=1e-9)
+    assert accounted(al, g1, g2)
+    assert al.time_offset_s is not None and abs(al.time_offset_s) < 0.5
+
+
+@needs_real
+def test_real_seapath_vs_gyro():
+    sp = read_heading(REAL / "SKQ201822S_ins_seapath_position-2018-12-06")
+    g1 = read_heading(REAL / "SKQ201822S_gyro_1-2018-12-06")
+    al = align(sp, g1)
+    assert al.n == 500 and al.slower == "tested"
+    assert al.rejected["reference"]["outside_overlap"] > 900  # the Seapath file covers half the gyro log
+    assert accounted(al, sp, g1)
+    d = al.to_dict()
+    assert d["n"] == 500 and d["sd_x"] > 0

@@ -1,0 +1,405 @@
+"""Tests of headcheck.readers: formats, checksums, bad-input accounting, real logger files, fuzzing."""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+import shutil
+import subprocess
+from functools import reduce
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from headcheck.errors import InputError
+from headcheck.readers import (
+    HeadingLog,
+    detect_format,
+    parse_decimal,
+    parse_iso,
+    read_difference,
+    read_heading,
+)
+
+DATA = Path(__file__).resolve().parent / "data"
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+REAL = SHARED / "data" / "openrvdas-SKQ201822S"
+GYRO1 = REAL / "SKQ201822S_gyro_1-2018-12-06"
+GYRO2 = REAL / "SKQ201822S_gyro_2-2018-12-06"
+SEAPATH = REAL / "SKQ201822S_ins_seapath_position-2018-12-06"
+needs_real = pytest.mark.skipif(not REAL.is_dir(), reason=f"shared real data not found at {REAL}")
+
+
+def xor_checksum(body: str) -> str:
+    """Independent NMEA checksum: XOR of the characters between '$' and '*'."""
+    return "%02X" % reduce(lambda a, b: a ^ b, body.encode(), 0)
+
+
+def sentence(body: str, stamp: str | None = None, sep: str = " ") -> str:
+    s = f"${body}*{xor_checksum(body)}"
+    return f"{stamp}{sep}{s}" if stamp else s
+
+
+def accounted(log: HeadingLog) -> bool:
+    return log.t.size + sum(log.rejected.values()) + sum(log.skipped.values()) == log.lines
+
+
+def grep_c(pattern: str, path: Path) -> int:
+    """Count matching lines with grep -c (fallback: Python) - independent of the reader."""
+    if shutil.which("grep"):
+        out = subprocess.run(["grep", "-c", pattern, str(path)], capture_output=True, text=True)
+        return int(out.stdout.strip() or 0)
+    return sum(pattern in ln for ln in path.read_text().splitlines())
+
+
+# --------------------------------------------------------------------------- real logger files
+
+
+@needs_real
+@pytest.mark.parametrize("path", [GYRO1, GYRO2])
+def test_real_gyro_counts_match_grep(path):
+    log = read_heading(path)
+    assert log.format == "nmea" and log.source == "HDT" and log.address == "HEHDT"
+    assert log.t.size == grep_c("$HEHDT", path) == 2000
+    assert log.skipped == {"TIROT": grep_c("$TIROT", path), "PPLAN": grep_c("$PPLAN", path)}
+    assert log.rejected == {}
+    assert log.lines == sum(1 for _ in open(path, "rb"))
+    assert accounted(log)
+    assert np.all(np.diff(log.t) > 0)
+    # first line, e.g. "2018-12-06T00:00:00.0117Z $HEHDT,092.34,T*13", parsed by the stdlib
+    stamp, sent = next(ln for ln in open(path) if "$HEHDT" in ln).split()
+    t0 = dt.datetime.fromisoformat(stamp.replace("Z", "+00:00")).timestamp()
+    assert log.t[0] == pytest.approx(t0, abs=1e-6)
+    assert log.heading[0] == pytest.approx(float(sent.split(",")[1]))
+    assert 80 < log.heading.min() and log.heading.max() < 115  # README: 86..112 deg
+
+
+@needs_real
+def test_real_seapath_prefers_hdt_and_counts_others():
+    log = read_heading(SEAPATH)
+    assert log.source == "HDT" and log.address == "GPHDT"
+    assert log.t.size == grep_c("$GPHDT", SEAPATH) == 500
+    assert log.skipped["PSXN23"] == grep_c("$PSXN,23", SEAPATH)
+    assert log.skipped["PSXN20"] == grep_c("$PSXN,20", SEAPATH)
+    for typ in ("GPGGA", "GPRMC", "GPVTG", "GPZDA", "GPGST", "GPGBS", "GPGLL"):
+        assert log.skipped[typ] == grep_c("$" + typ, SEAPATH)
+    assert accounted(log)
+    psxn = read_heading(SEAPATH, sentence="PSXN23")
+    assert psxn.source == "PSXN23" and psxn.t.size == 500 and psxn.skipped["GPHDT"] == 500
+    # PSXN,23 field 4 is the heading: first line "$PSXN,23,0.16,0.41,92.05,-0.00*29"
+    assert psxn.heading[0] == pytest.approx(92.05)
+    # the Seapath sends both from the same solution: headings agree to the printed digits
+    assert np.max(np.abs(psxn.heading - log.heading)) < 0.011
+
+
+# --------------------------------------------------------------------------- NMEA fixtures
+
+
+def test_ths_keeps_mode_a_counts_others_by_mode():
+    log = read_heading(DATA / "ths_modes.nmea")
+    assert log.source == "THS"
+    assert log.rejected == {"invalid_mode_V": 1, "invalid_mode_E": 1, "invalid_mode_M": 1, "bad_checksum": 1}
+    assert log.first_bad["invalid_mode_V"] == [3] and log.first_bad["bad_checksum"] == [11]
+    assert log.skipped == {"INROT": 1}
+    assert log.t.size == 7 and accounted(log)
+    assert log.time_basis == "epoch"
+    assert log.heading[0] == pytest.approx(359.5) and log.heading[2] == pytest.approx(0.1)
+
+
+def test_pashr_without_stamps_needs_start_and_rate():
+    p = DATA / "pashr_nostamp.nmea"
+    with pytest.raises(InputError, match="start_time and rate"):
+        read_heading(p)
+    log = read_heading(p, start_time="2024-06-01T12:00:00Z", rate=2.0)
+    # the last line has no checksum: rejected unless allowed
+    assert log.rejected == {"missing_checksum": 1} and log.t.size == 6
+    t0 = dt.datetime(2024, 6, 1, 12, tzinfo=dt.timezone.utc).timestamp()
+    np.testing.assert_allclose(log.t, t0 + np.arange(6) / 2.0)
+    np.testing.assert_allclose(log.heading, 10 + 0.5 * np.arange(6))
+    log2 = read_heading(p, start_time=100.0, rate=1.0, allow_missing_checksum=True)
+    assert log2.t.size == 7 and log2.rejected == {} and log2.heading[-1] == pytest.approx(13.0)
+
+
+def test_several_heading_types_default_hdt_and_sentence_option():
+    p = DATA / "seapath_like.nmea"
+    log = read_heading(p)
+    assert log.source == "HDT" and log.skipped == {"PSXN23": 5, "PSXN20": 5}
+    np.testing.assert_allclose(log.heading, 200 + np.arange(5))
+    ps = read_heading(p, sentence="psxn,23")
+    np.testing.assert_allclose(ps.heading, 200.5 + np.arange(5))
+    assert ps.skipped == {"GPHDT": 5, "PSXN20": 5}
+    with pytest.raises(InputError, match="THS"):
+        read_heading(p, sentence="THS")
+
+
+@given(st.lists(st.tuples(st.floats(0, 359.99), st.booleans()), min_size=1, max_size=40))
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_checksum_against_independent_xor(tmp_path_factory, items):
+    """Lines with a corrupted checksum are rejected, the others kept; compared with Python XOR."""
+    d = tmp_path_factory.mktemp("cs")
+    lines, expect_good = [], []
+    for i, (h, corrupt) in enumerate(items):
+        body = f"HEHDT,{h:.2f},T"
+        c = xor_checksum(body)
+        if corrupt:
+            c = "%02X" % ((int(c, 16) + 1 + i % 200) % 256)
+        lines.append(f"{1000 + i}.000 ${body}*{c}")
+        expect_good.append(not corrupt)
+    p = d / "cs.nmea"
+    p.write_text("\n".join(lines) + "\n")
+    n_good = sum(expect_good)
+    if n_good == 0:
+        with pytest.raises(InputError):
+            read_heading(p)
+        return
+    log = read_heading(p)
+    assert log.t.size == n_good
+    assert log.rejected.get("bad_checksum", 0) == len(items) - n_good
+    bad_lines = [i + 1 for i, g in enumerate(expect_good) if not g]
+    assert log.first_bad.get("bad_checksum", []) == bad_lines[:5]
+    np.testing.assert_allclose(log.t, [1000 + i for i, g in enumerate(expect_good) if g])
+
+
+def test_lowercase_hex_checksum_and_crlf(tmp_path):
+    body = "HEHDT,123.40,T"
+    c = xor_checksum(body).lower()
+    p = tmp_path / "crlf.nmea"
+    p.write_bytes(f"1.0,${body}*{c}\r\n2.0,${body}*{c}\r\n".encode())
+    log = read_heading(p)
+    assert log.t.tolist() == [1.0, 2.0] and log.rejected == {}
+
+
+def test_time_order_repair_and_refusal(tmp_path):
+    rows = [sentence("HEHDT,10.00,T", f"{t:.1f}", ",") for t in [1, 2, 2, 3, 2.5, 4] + list(range(5, 105))]
+    p = tmp_path / "order.nmea"
+    p.write_text("\n".join(rows) + "\n")
+    log = read_heading(p)
+    assert log.rejected == {"duplicate_time": 1, "backward_time": 1}
+    assert log.first_bad == {"duplicate_time": [3], "backward_time": [5]}
+    assert np.all(np.diff(log.t) > 0) and accounted(log)
+    # a clock reset half way: cannot be repaired
+    rows = [sentence("HEHDT,10.00,T", f"{t:.1f}", ",") for t in list(range(100, 200)) + list(range(0, 100))]
+    p2 = tmp_path / "reset.nmea"
+    p2.write_text("\n".join(rows) + "\n")
+    with pytest.raises(InputError, match=r"reset\.nmea:101: time stamps not monotonic"):
+        read_heading(p2)
+
+
+def test_field_problems_counted(tmp_path):
+    rows = [
+        sentence("HEHDT,10.00,T", "1.0", ","),
+        sentence("HEHDT,,T", "2.0", ","),  # empty
+        sentence("HEHDT,abc,T", "3.0", ","),  # malformed
+        sentence("HEHDT,361.00,T", "4.0", ","),  # out of range
+        sentence("HEHDT,-1.00,T", "5.0", ","),  # out of range
+        sentence("HEHDT,NaN,T", "6.0", ","),  # nan
+        sentence("HEHDT,12.00,T", "xx", ","),  # bad time
+        sentence("HEHDT,13.00,T"),  # missing time in a stamped file
+        "garbage without dollar",
+        "",
+        sentence("HEHDT,360.00,T", "9.0", ","),  # 360 is north: kept as 0
+    ]
+    p = tmp_path / "f.nmea"
+    p.write_text("\n".join(rows) + "\n")
+    log = read_heading(p)
+    assert log.rejected == {"empty": 1, "malformed": 2, "out_of_range": 2, "nan": 1, "bad_time": 1, "missing_time": 1}
+    assert log.first_bad["malformed"] == [3, 9] and log.skipped == {"blank": 1}
+    assert log.heading.tolist() == [10.0, 0.0] and accounted(log)
+
+
+# --------------------------------------------------------------------------- bad files
+
+
+def test_empty_and_no_valid_files(tmp_path):
+    e = tmp_path / "empty.nmea"
+    e.write_text("")
+    with pytest.raises(InputError, match="empty.nmea: empty file"):
+        read_heading(e)
+    b = tmp_path / "blank.csv"
+    b.write_text("\n\n  \n")
+    with pytest.raises(InputError, match="blank.csv: empty file"):
+        read_heading(b)
+    bad = tmp_path / "allbad.nmea"
+    bad.write_text("1.0,$HEHDT,10.00,T*00\n2.0,$HEHDT,11.00,T*00\n")
+    with pytest.raises(InputError, match=r"allbad.nmea:1: no valid heading sentence.*bad_checksum"):
+        read_heading(bad)
+    c = tmp_path / "nohead.csv"
+    c.write_text("time,heading\n1,x\n2,y\n")
+    with pytest.raises(InputError, match="nohead.csv: no valid sample"):
+        read_heading(c)
+    with pytest.raises(InputError, match="missing.csv: no such file"):
+        read_heading(tmp_path / "missing.csv")
+
+
+# --------------------------------------------------------------------------- CSV / Parquet / difference
+
+
+def test_csv_iso_header_and_columns():
+    p = DATA / "heading_iso.csv"
+    log = read_heading(p)
+    assert log.format == "csv" and log.source == "heading" and log.time_basis == "iso"
+    assert log.rejected == {"malformed": 1, "duplicate_time": 1}
+    assert log.first_bad == {"malformed": [4], "duplicate_time": [6]}
+    t0 = dt.datetime(2024, 6, 1, tzinfo=dt.timezone.utc).timestamp()
+    np.testing.assert_allclose(log.t - t0, [0.0, 0.5, 1.5])
+    np.testing.assert_allclose(log.heading, [359.8, 359.9, 0.1])
+    by_index = read_heading(p, time_column=0, heading_column=2)
+    np.testing.assert_array_equal(by_index.heading, log.heading)
+    with pytest.raises(InputError, match="no heading column 'nope'"):
+        read_heading(p, heading_column="nope")
+
+
+def test_tsv_units_and_detection():
+    p = DATA / "heading_arcmin.tsv"
+    assert detect_format(p) == "csv"
+    log = read_heading(p, heading_column="hdg_arcmin", unit="arcmin")
+    np.testing.assert_allclose(log.heading, [10.0, 10.5, 21590 / 60])
+    assert log.rejected == {"empty": 1} and log.time_basis == "seconds"
+
+
+@pytest.mark.parametrize("unit,factor", [("rad", 180 / math.pi), ("mrad", 0.18 / math.pi), ("arcsec", 1 / 3600)])
+def test_units(tmp_path, unit, factor):
+    p = tmp_path / "u.csv"
+    vals = [0.5, 1.0, 1.5]
+    p.write_text("time,heading\n" + "".join(f"{i},{v}\n" for i, v in enumerate(vals)))
+    log = read_heading(p, unit=unit)
+    np.testing.assert_allclose(log.heading, np.array(vals) * factor)
+
+
+def test_parquet_roundtrip(tmp_path):
+    import polars as pl
+
+    t = np.arange(10) * 0.1 + 1.7e9
+    h = (355 + np.arange(10)) % 360.0
+    p = tmp_path / "h.parquet"
+    pl.DataFrame({"time": t, "heading": h}).write_parquet(p)
+    log = read_heading(p)
+    assert log.format == "parquet"
+    np.testing.assert_array_equal(log.t, t)
+    np.testing.assert_array_equal(log.heading, h)
+    # datetime column
+    p2 = tmp_path / "d.parquet"
+    ts = pl.Series("time", (t * 1e6).astype("int64")).cast(pl.Datetime("us"))
+    pl.DataFrame({"time": ts, "heading": h}).write_parquet(p2)
+    np.testing.assert_allclose(read_heading(p2).t, t, atol=1e-6)
+
+
+def test_read_difference():
+    d = read_difference(DATA / "difference.csv")
+    assert d.column == "x" and d.rejected == {"nan": 1}
+    np.testing.assert_allclose(d.x, [0.01, -0.02, -0.01], atol=1e-9)  # 359.99 wraps to -0.01
+    np.testing.assert_array_equal(d.t, [0.0, 1.0, 3.0])
+    assert d.lines == 4
+
+
+def test_read_difference_single_column(tmp_path):
+    p = tmp_path / "x.csv"
+    p.write_text("0.5\n-0.25\n190\n")
+    d = read_difference(p, unit="arcmin")
+    assert d.t is None
+    np.testing.assert_allclose(d.x, [0.5 / 60, -0.25 / 60, 190 / 60])
+
+
+# --------------------------------------------------------------------------- parsers vs Python
+
+
+@given(st.floats(-1e6, 1e6, allow_nan=False), st.integers(0, 6))
+@settings(max_examples=200, deadline=None)
+def test_parse_decimal_matches_float(v, digits):
+    s = f"{v:.{digits}f}"
+    b = np.frombuffer(s.encode(), dtype=np.uint8)
+    val, ok = parse_decimal(b, np.array([0]), np.array([b.size]))
+    assert ok[0] and val[0] == float(s)
+
+
+@given(st.datetimes(min_value=dt.datetime(1970, 1, 1), max_value=dt.datetime(2100, 1, 1)),
+       st.sampled_from(["Z", "", "+02:00", "-0530"]), st.booleans())
+@settings(max_examples=200, deadline=None)
+def test_parse_iso_matches_datetime(d, tz, space):
+    s = d.strftime("%Y-%m-%d") + (" " if space else "T") + d.strftime("%H:%M:%S.%f") + tz
+    b = np.frombuffer(s.encode(), dtype=np.uint8)
+    t, ok = parse_iso(b, np.array([0]), np.array([b.size]))
+    ref = dt.datetime.fromisoformat(s.replace("Z", "+00:00").replace(" ", "T"))
+    if ref.tzinfo is None:
+        ref = ref.replace(tzinfo=dt.timezone.utc)
+    assert ok[0] and t[0] == pytest.approx(ref.timestamp(), abs=2e-6)
+
+
+def test_parse_iso_rejects_bad_dates():
+    for s in ["2023-02-29T00:00:00", "2024-13-01T00:00:00", "2024-01-01T24:00:00", "2024-01-01T00:00", "2024-01-01T00:00:00.Z"]:
+        b = np.frombuffer(s.encode(), dtype=np.uint8)
+        assert not parse_iso(b, np.array([0]), np.array([b.size]))[1][0], s
+
+
+# --------------------------------------------------------------------------- fuzzing
+
+_GOOD = [sentence(f"HEHDT,{h:.2f},T", f"{100 + i * 0.5:.3f}", ",") for i, h in enumerate(np.linspace(350, 370, 30) % 360)]
+_GOOD += [sentence("TIROT,-0003.0,A", "116.000", ","), sentence("INTHS,12.00,V", "117.0", ",")]
+_GOOD_BYTES = ("\n".join(_GOOD) + "\n").encode()
+
+
+@st.composite
+def mutated(draw):
+    data = bytearray(_GOOD_BYTES)
+    for _ in range(draw(st.integers(1, 12))):
+        op = draw(st.sampled_from(["flip", "insert", "delete", "dup"]))
+        i = draw(st.integers(0, max(len(data) - 1, 0)))
+        if op == "flip" and data:
+            data[i] = draw(st.integers(0, 255))
+        elif op == "insert":
+            data[i:i] = draw(st.binary(min_size=1, max_size=8))
+        elif op == "delete" and data:
+            del data[i: i + draw(st.integers(1, 20))]
+        elif op == "dup":
+            data[i:i] = data[max(0, i - 40): i]
+    return bytes(data)
+
+
+def _check_fuzz(tmp_path, data: bytes, suffix: str, **kw):
+    p = tmp_path / f"fuzz{suffix}"
+    p.write_bytes(data)
+    try:
+        log = read_heading(p, **kw)
+    except InputError as exc:
+        assert str(p) in str(exc)
+        return
+    assert accounted(log)
+    assert log.t.size == log.heading.size
+    assert np.all(np.isfinite(log.t)) and np.all(np.diff(log.t) > 0)
+    assert np.all((log.heading >= 0) & (log.heading < 360))
+
+
+@given(mutated())
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_fuzz_mutated_nmea(tmp_path, data):
+    _check_fuzz(tmp_path, data, ".nmea", format="nmea")
+
+
+@given(st.binary(max_size=400))
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_fuzz_random_bytes(tmp_path, data):
+    _check_fuzz(tmp_path, data, ".dat")
+    _check_fuzz(tmp_path, data, ".nmea", format="nmea", start_time=0.0, rate=1.0, allow_missing_checksum=True)
+
+
+_CSV = ("time,heading\n" + "".join(f"{i * 0.1:.1f},{(355 + i) % 360}\n" for i in range(20))).encode()
+
+
+@given(st.lists(st.tuples(st.integers(0, len(_CSV) - 1), st.binary(min_size=0, max_size=4)), min_size=1, max_size=8))
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_fuzz_mutated_csv(tmp_path, edits):
+    data = bytearray(_CSV)
+    for i, b in edits:
+        i = min(i, len(data))
+        data[i: i + 1] = b
+    _check_fuzz(tmp_path, bytes(data), ".csv", format="csv")
+    p = tmp_path / "fd.csv"
+    p.write_bytes(bytes(data))
+    try:
+        d = read_difference(p)
+        assert d.x.size + sum(d.rejected.values()) == d.lines
+    except InputError:
+        pass
