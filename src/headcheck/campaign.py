@@ -598,8 +598,18 @@ def analyze_run(spec: RunSpec, cfg: CampaignConfig, progress=_noop, cache=None) 
     if sync is not None and mom.var > 0:
         share = sync / UNITS[cfg.units] ** 2 / mom.var  # deg^2 -> units^2
         if share > 0.1:
-            warnings.append(f"synchronisation: heading rate x residual clock offset explains {100 * share:.0f} % "
-                            "of the difference variance; estimate and apply the offset (--offset auto)")
+            est_off, est_sd = al.get("time_offset_s"), al.get("time_offset_sd_s") or 0.0
+            applied = al.get("offset_applied_s") or 0.0
+            if est_off is not None and abs(est_off - applied) > max(3 * est_sd, 1e-3):
+                warnings.append(f"synchronisation: the clocks differ by {est_off:.3g} +- {est_sd:.2g} s but "
+                                f"{applied:.3g} s is applied; heading rate x this offset explains "
+                                f"{100 * share:.0f} % of the difference variance: use offset = auto")
+            else:
+                warnings.append(f"synchronisation: heading rate x the stamp mismatch of nearest-sample pairing "
+                                f"(mean {al.get('pair_dt_mean_s') or 0:.3g} s, max {al.get('pair_dt_max_s') or 0:.3g} s) "
+                                f"explains {100 * share:.0f} % of the difference variance; it inflates D~_x "
+                                "(sigma~ too large: a supplier's risk). Log both units at common instants or "
+                                "faster, or set align.interpolate = true (its variance factor is reported)")
     bias = None
     if cfg.bias_max is not None:
         bias = method.bias_criterion(mom.mean, est.mean_sd, cfg.bias_max, cfg.P)
@@ -680,6 +690,20 @@ def analyze_hat(spec: RunSpec, cfg: CampaignConfig, progress=_noop, cache=None) 
                   offsets, pairing)
 
 
+def _with_between_run_uncertainty(r: RunResult, cfg: CampaignConfig, var_dx_between: float) -> RunResult:
+    """Re-estimate a run with D(D~_x) no smaller than the run-to-run variance of D~_x."""
+    e = r.estimate
+    if var_dx_between <= e.var_dx:
+        return r
+    m = get_model(cfg.model)
+    new = method.estimate_moments(r.moments, cfg.reference, cfg.sigma_max, model=m, M=cfg.M, P=cfg.P,
+                                  variant=cfg.variant, var_dx=var_dx_between, mean_sd=e.mean_sd)
+    w = (f"the run-to-run spread of D~_x exceeds this run's own uncertainty: D(D~_x) = {var_dx_between:.4g} "
+         f"from the spread between runs replaces {e.var_dx:.4g}"
+         + (f"; the verdict changes from {e.verdict} to {new.verdict}" if new.verdict != e.verdict else ""))
+    return replace(r, estimate=new, warnings=r.warnings + (w,))
+
+
 def _campaign_verdict(verdicts):
     if "fail" in verdicts:
         return "fail"
@@ -751,6 +775,8 @@ def analyze_campaign(cfg: CampaignConfig | str | Path, *, progress=None) -> Camp
         elif cfg.variant == 1 and any(abs(r.moments.mean) > 3 * r.estimate.mean_sd for r in runs):
             warnings.append("variant 1 assumes a = 0 but a run mean differs from 0 beyond 3 sd: use variant 2 or 3")
     between = getattr(homog, "var_dx_between", None) if homog is not None else None
+    if between is not None and getattr(homog, "between_run_dominates", False):
+        runs = [_with_between_run_uncertainty(r, cfg, between) for r in runs]
     pooled = pooled_estimate(runs, cfg, between) if len(runs) >= 2 else None
     bounds = method.worst_bounds([r.estimate.bounds for r in runs])
     worst = max(runs, key=lambda r: max(abs(r.estimate.bounds[0]), abs(r.estimate.bounds[1])))

@@ -363,12 +363,20 @@ def render_report(result, *, series=None, generated=None) -> str:
     )
 
 
+def _umask_mode() -> int:
+    """0o666 less the process umask: what a plain open() would give (mkstemp gives 0o600)."""
+    m = os.umask(0)
+    os.umask(m)
+    return 0o666 & ~m
+
+
 def _atomic_write(path: Path, text: str) -> None:
     """Write to a temp file in the same directory, then os.replace (never a half file)."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
             f.write(text)
+        os.chmod(tmp, _umask_mode())
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -528,6 +536,7 @@ def _atomic_write_bytes(path: Path, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+        os.chmod(tmp, _umask_mode())
         os.replace(tmp, path)
     except BaseException:
         try:
