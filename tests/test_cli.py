@@ -134,3 +134,22 @@ def test_simulate_table2_json_rows(capsys):
     assert code == 0 and len(d["rows"]) == 12
     row = next(r for r in d["rows"] if r["k"] == 1.5 and r["eps_ref"] == 0.001 and r["n"] == 10**6)
     assert f"{row['eps_theory']:.6f}" == "0.001114"
+
+
+def test_plan_target_eps_answers_how_long(capsys):
+    _, out, _ = run(["plan", "--k", "1", "--eps-ref", "0.01", "--n", "1e4", "--target-eps", "0.02", "--json"], capsys)
+    n = json.loads(out)["for_target_eps"]["n"]["n"]
+    eps = lambda n: math.sqrt(4 / (2 * n) + 0.01**2)  # (12') at k = 1
+    assert eps(n) <= 0.02 < eps(n - 1)
+    # the paper's remark: k = 1, eps_ref = 0.01, n >= 1e4 gives eps < 0.02
+    assert n <= 10**4
+
+
+def test_risk_target_gives_the_smallest_n(capsys):
+    from scipy import stats as ss
+
+    _, out, _ = run(["risk", "--n", "100", "--k", "1.5", "--mu", "1.2", "--target-alpha", "0.05", "--json"], capsys)
+    n = json.loads(out)["n_needed"]["n_alpha"]
+    r = (1.5**2 * 1.44 + 1) / (1.5**2 + 1)
+    alpha = lambda n: ss.chi2.sf((n - 1) * r, n - 1)
+    assert alpha(n) <= 0.05 < alpha(n - 1)

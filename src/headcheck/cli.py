@@ -149,7 +149,17 @@ def cmd_plan(args):
     except ValueError as err:
         raise HeadcheckError(str(err)) from None
     d = res.to_dict()
-    if args.json:
+    if args.target_eps is not None:
+        try:
+            d["for_target_eps"] = {"n": plan.n_for_eps(args.target_eps, args.k, args.eps_ref, args.model).to_dict(),
+                                   "k": plan.k_for_eps(args.target_eps, args.n, args.eps_ref, args.model).to_dict()}
+        except ValueError as err:
+            raise HeadcheckError(str(err)) from None
+    return _emit(d, args.json)
+
+
+def _emit(d, as_json):
+    if as_json:
         _print_json(d)
         return 0
     for k, v in d.items():
@@ -170,9 +180,17 @@ def cmd_risk(args):
     except ValueError as err:
         raise HeadcheckError(str(err)) from None
     d = res.to_dict()
+    if args.target_alpha is not None or args.target_beta is not None:
+        try:
+            d["n_needed"] = risk.n_for_risks(args.target_alpha, args.target_beta, args.k, args.mu,
+                                             mu_beta=args.mu_beta, M=args.M, model=args.model).to_dict()
+        except ValueError as err:
+            raise HeadcheckError(str(err)) from None
     if args.json:
         _print_json(d)
         return 0
+    if "n_needed" in d:
+        print("n needed: " + json.dumps(_clean_json(d["n_needed"])))
     for name in ("alpha", "beta"):
         v = d.get(name)
         if v is None:
@@ -341,6 +359,7 @@ def build_parser():
     q.add_argument("--n", type=float, required=True, help="number of (independent) samples")
     q.add_argument("--model", choices=("2", "normal", "2a", "2b", "2c"), default="2")
     q.add_argument("--mu", type=float, help="mu = sigma_max / sigma, to mark on the risk figures")
+    q.add_argument("--target-eps", type=float, help="also: the n (at this k) and the k (at this n) that give this eps")
     q.add_argument("--M", type=float, default=1.0)
     q.add_argument("--out", help="write the planning figures and page into this folder")
     q.add_argument("--force", action="store_true", help="overwrite existing outputs")
@@ -353,6 +372,9 @@ def build_parser():
     q.add_argument("--mu", type=float, required=True, help="mu = sigma_max / sigma")
     q.add_argument("--M", type=float, default=1.0)
     q.add_argument("--model", choices=("2", "normal", "2a", "2b", "2c"), default="2")
+    q.add_argument("--target-alpha", type=float, help="also: the n needed for alpha <= this (at k, mu)")
+    q.add_argument("--target-beta", type=float, help="also: the n needed for beta <= this (at --mu-beta)")
+    q.add_argument("--mu-beta", type=float, help="mu of the bad unit for --target-beta (default: --mu if <= 1)")
     q.add_argument("--monte-carlo", action="store_true",
                    help="also a Monte Carlo estimate (always done for the uniform models 2a, 2b, 2c)")
     q.add_argument("--seed", type=int, default=1, help="seed of the Monte Carlo estimate")

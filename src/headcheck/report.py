@@ -370,12 +370,12 @@ def _umask_mode() -> int:
     return 0o666 & ~m
 
 
-def _atomic_write(path: Path, text: str) -> None:
+def _atomic_write(path: Path, data: str | bytes) -> None:
     """Write to a temp file in the same directory, then os.replace (never a half file)."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.encode("utf-8") if isinstance(data, str) else data)
         os.chmod(tmp, _umask_mode())
         os.replace(tmp, path)
     except BaseException:
@@ -520,7 +520,7 @@ def write_plan(out_dir, *, k, eps_ref, n, mu=None, M: float = 1.0, model="2", fo
         svg = F.render(fig, "svg", name=f"plan-{name}")
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=150, metadata={"Software": None})
-        _atomic_write_bytes(out / f"{name}.png", buf.getvalue())
+        _atomic_write(out / f"{name}.png", buf.getvalue())
         _atomic_write(out / f"{name}.svg", '<?xml version="1.0" encoding="utf-8"?>\n' + svg + "\n")
         figs.append({"name": name, "caption": caption, "svg": Markup(svg), "png": f"{name}.png",
                      "svg_file": f"{name}.svg"})
@@ -529,18 +529,3 @@ def write_plan(out_dir, *, k, eps_ref, n, mu=None, M: float = 1.0, model="2", fo
         generated=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))
     _atomic_write(page, html)
     return page
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, _umask_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
