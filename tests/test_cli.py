@@ -153,3 +153,16 @@ def test_risk_target_gives_the_smallest_n(capsys):
     r = (1.5**2 * 1.44 + 1) / (1.5**2 + 1)
     alpha = lambda n: ss.chi2.sf((n - 1) * r, n - 1)
     assert alpha(n) <= 0.05 < alpha(n - 1)
+
+
+def test_plan_hat_matches_grubbs_variance(capsys):
+    # three equal channels: Var(s_A^2) = 5 s^4 / n, so sd(sigma~) = sqrt(5/(4n)) s
+    _, out, _ = run(["plan-hat", "--sigmas", "2", "2", "2", "--n", "20000", "--json"], capsys)
+    d = json.loads(out)
+    assert d["sigma_sd"] == pytest.approx([2 * math.sqrt(5 / (4 * 20000))] * 3, rel=1e-6)
+    # a reference worse than the tested channel: a third channel beats the two-channel (12)
+    _, out, _ = run(["plan-hat", "--sigmas", "1", "1.5", "1", "--n", "10000", "--third", "1",
+                     "--sigma-ref", "1.5", "--eps-ref", "0.3", "--json"], capsys)
+    t = json.loads(out)["third_channel"]
+    two = math.sqrt((2 * (1 + 2.25) ** 2 / 10000 + 4 * 0.09 * 1.5**4) / 4)  # (12)
+    assert t["sd_two_channel"] == pytest.approx(two) and t["sd_hat_with_prior"] < two

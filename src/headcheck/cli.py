@@ -167,6 +167,23 @@ def _emit(d, as_json):
     return 0
 
 
+def cmd_plan_hat(args):
+    from . import hat
+
+    try:
+        d = {"sigmas": args.sigmas, "n": args.n, "n_eff": args.n_eff,
+             "sigma_sd": hat.plan_hat(args.sigmas, args.n, n_eff=args.n_eff)}
+        if args.third is not None:
+            if args.sigma_ref is None or args.eps_ref is None:
+                raise HeadcheckError("--third needs --sigma-ref and --eps-ref (the tested sigma is the first of --sigmas)")
+            d["third_channel"] = hat.compare_third_channel(args.sigmas[0], args.sigma_ref, args.eps_ref, args.third,
+                                                           args.n, n_eff=args.n_eff,
+                                                           eps_ref_better=args.eps_ref_better)
+    except ValueError as err:
+        raise HeadcheckError(str(err)) from None
+    return _emit(d, args.json)
+
+
 def cmd_risk(args):
     from . import risk
 
@@ -365,6 +382,17 @@ def build_parser():
     q.add_argument("--force", action="store_true", help="overwrite existing outputs")
     common(q)
     q.set_defaults(func=cmd_plan)
+
+    q = sub.add_parser("plan-hat", help="plan an N-channel test: the expected sd of each channel's sigma")
+    q.add_argument("--sigmas", type=float, nargs="+", required=True, help="each channel's sd (first: the tested one)")
+    q.add_argument("--n", type=float, required=True, help="number of samples")
+    q.add_argument("--n-eff", type=float, help="effective number of samples (correlated data)")
+    q.add_argument("--third", type=float, help="compare: a third channel of this sd vs a better-calibrated reference")
+    q.add_argument("--sigma-ref", type=float, help="with --third: the reference's sd")
+    q.add_argument("--eps-ref", type=float, help="with --third: the reference's eps_ref")
+    q.add_argument("--eps-ref-better", type=float, default=0.0, help="with --third: the better calibration's eps_ref")
+    common(q)
+    q.set_defaults(func=cmd_plan_hat)
 
     q = sub.add_parser("risk", help="supplier's and consumer's risks of the variance criterion")
     q.add_argument("--n", type=int, required=True)
