@@ -417,3 +417,124 @@ def test_diagnose_with_gaps():
     d = dg.diagnose(x, t, sigma_ref=0.5, segments=[(0, 30_000), (30_000, n)])
     assert d.n == n and abs(d.variance.tau_var / 9.53 - 1) < 0.25
     json.dumps(d.to_dict())
+
+
+# ----------------------------------------------------------------------------------------------
+# fast paths (blocked / lag-limited autocovariance, shared fits, chunked Allan sum) agree with
+# direct computations
+# ----------------------------------------------------------------------------------------------
+
+def _acov_direct(d, segs, maxlag):
+    """sum over segments of sum_i d_i d_{i+k} / N by explicit dot products."""
+    N = sum(b - a for a, b in segs)
+    out = np.zeros(maxlag + 1)
+    for a, b in segs:
+        s = d[a:b]
+        for k in range(min(maxlag, s.size - 1) + 1):
+            out[k] += s[: s.size - k] @ s[k:]
+    return out / N
+
+
+@pytest.mark.parametrize("n,segs,maxlag", [
+    (700_001, None, 300),                        # blocked, several chunks, partial last block
+    (50_000, [(0, 20_000), (20_500, 50_000)], 1000),  # blocked per segment
+    (3_000, [(0, 1_000), (1_200, 3_000)], 2_000),     # long lags: one FFT per segment
+])
+def test_acov_matches_direct_sums(n, segs, maxlag):
+    rng = np.random.default_rng(81)
+    d = ar1(rng, 0.95, n)
+    sg = [(0, n)] if segs is None else segs
+    got = dg._acov(d, sg, maxlag)
+    want = _acov_direct(d, sg, min(maxlag, max(b - a for a, b in sg) - 1))
+    # rounding only: FFT error ~ eps log2(n) gamma(0)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * want[0])
+
+
+@pytest.mark.parametrize("kind", ["ar1", "slow_sine"])
+def test_acov_lazy_gives_the_full_lag_statistics(kind):
+    rng = np.random.default_rng(82)
+    n = 400_000
+    if kind == "ar1":
+        d = ar1(rng, 0.99, n)
+    else:  # rho stays positive for ~1e5 lags: the lag-limited tries cannot decide
+        d = rng.standard_normal(n) + 3 * np.sin(2 * np.pi * np.arange(n) / 4e5)
+    d = d - d.mean()
+    segs = [(0, n)]
+    full = dg._acov(d, segs, n // 4)
+    lazy = dg._acov_lazy(d, segs, n // 4, dg._need_sokal_geyer)
+    rf, rl = full / full[0], lazy / lazy[0]
+    if kind == "ar1":
+        assert lazy.size < full.size  # the cheap path was taken ...
+    else:
+        assert lazy.size == full.size  # ... and here it was not
+    # ... with the same Sokal window and Geyer sequence (same lag, same sums up to rounding)
+    (tf, mf, cf), (tl, ml, cl) = dg._sokal(rf * rf), dg._sokal(rl * rl)
+    assert (mf, cf) == (ml, cl) and tl == pytest.approx(tf, rel=1e-12)
+    (tf, mf, cf), (tl, ml, cl) = dg._geyer(rf), dg._geyer(rl)
+    assert (mf, cf) == (ml, cl) and tl == pytest.approx(tf, rel=1e-12)
+
+
+def test_sine_fits_match_lstsq():
+    rng = np.random.default_rng(83)
+    n = 50_000
+    t = 1000.0 + np.arange(n) * 0.5
+    x = ar1(rng, 0.9, n) + 0.4 * np.cos(2 * np.pi * t / P_S) + 1e-4 * t
+    periods = [P_S, 3600.0]
+    tc = t - t.mean()
+    cs = []
+    for p in periods:
+        cs += [np.cos(2 * np.pi / p * tc), np.sin(2 * np.pi / p * tc)]
+    (c0, s0), (c1, s1) = dg._fit_sines_both(x, t, periods)
+    for trend, coef, sines in ((False, c0, s0), (True, c1, s1)):
+        X = np.column_stack([np.ones(n)] + ([tc / np.ptp(t)] if trend else []) + cs)
+        want, *_ = np.linalg.lstsq(X, x, rcond=None)  # SVD solution, independent of the code
+        np.testing.assert_allclose(coef, want, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(sines, X[:, X.shape[1] - 4 :] @ want[-4:], atol=1e-10)
+
+
+@pytest.mark.parametrize("n,rate", [(3, 1.0), (1000, 0.7), (100_003, 100.0)])
+def test_oadev_matches_allantools(n, rate):
+    import allantools
+
+    rng = np.random.default_rng(84)
+    y = 5.0 + np.cumsum(rng.standard_normal(n)) * 0.01 + rng.standard_normal(n)
+    want = allantools.oadev(y, rate=rate, data_type="freq", taus="octave")
+    got = dg._oadev_freq(y, rate)
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g, w, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("segments", [None, [(0, 90_000), (90_300, 200_000)]])
+def test_diagnose_parts_equal_the_standalone_checks(segments):
+    # diagnose shares fits and autocovariances between its steps; the numbers must be those of
+    # the public functions called one by one
+    rng = np.random.default_rng(85)
+    n, rate = 200_000, 10.0
+    t = np.arange(n) / rate
+    x = ar1(rng, 0.99, n) + 0.5 * np.sin(2 * np.pi * t / P_S + 0.3)
+    d = dg.diagnose(x, t, sigma_ref=0.7, segments=segments)
+    removed = [c for c in d.periodic if c.removed]
+    assert removed  # the shared sinusoid fit is exercised
+    kw = dict(segments=segments)
+    assert d.periodic == tuple(dg.periodic_components(x, t, **kw))
+    parts = [
+        (d.variance, dg.variance_uncertainty(x, t=t, periodic=removed, **kw)),
+        (d.stationarity, dg.stationarity(x, t, remove=removed, **kw)),
+        (d.law, dg.error_law(x, sigma_ref=0.7, **kw)),
+    ]
+    # the Allan deviation of the residual of an independent (SVD) fit with trend
+    idx = np.arange(n) if segments is None else np.concatenate([np.arange(a, b) for a, b in segments])
+    tc = t[idx] - t[idx].mean()
+    X = np.column_stack([np.ones(idx.size), tc] + [f(2 * np.pi / c.period_s * tc)
+                                                   for c in removed for f in (np.cos, np.sin)])
+    coef, *_ = np.linalg.lstsq(X, x[idx], rcond=None)
+    r = x.copy()
+    r[idx] = x[idx] - X[:, 2:] @ coef[2:]
+    parts.append((d.allan, dg.allan(r, rate, **kw)))
+    for got, want in parts:
+        a, b = got.to_dict(), want.to_dict()
+        assert a.keys() == b.keys()
+        for k in a:
+            assert a[k] == pytest.approx(b[k], rel=1e-9, abs=1e-300), k
+    sd, neff = dg.mean_uncertainty(x, t=t, periodic=removed, **kw)
+    assert d.mean_sd == pytest.approx(sd, rel=1e-12) and d.n_eff_mean == pytest.approx(neff, rel=1e-12)

@@ -114,11 +114,69 @@ def _seg_index(segs) -> np.ndarray:
     return np.concatenate([np.arange(a, b) for a, b in segs]) if len(segs) > 1 else np.arange(*segs[0])
 
 
+#: Lags tried, in turn, by :func:`_acov_lazy` before the full lag range (see there).
+_LAZY_LAGS = (1 << 14, 1 << 17, 1 << 19)
+
+
+def _block_len(m: int) -> int:
+    """Block length of _acov_blocked for lags 0..m: a power of 2 >= m (at least 256)."""
+    return 1 << max(int(math.ceil(math.log2(max(m, 1)))), 8)
+
+
+def _acov_blocked(s: np.ndarray, m: int) -> np.ndarray:
+    """sum_i s_i s_{i+k}, k = 0..m, by FFTs of short blocks (overlap method; exact to rounding).
+
+    The series is cut into blocks of B >= m samples, each zero-padded to 2B. With U_j the rfft
+    of block j, the rfft of [block j, block j+1] is U_j + (-1)^f U_{j+1}, so
+    sum_j conj(U_j) (U_j + (-1)^f U_{j+1}) is the spectrum of the lag products up to lag B:
+    one batched short rfft of the data and one short irfft instead of two transforms of length
+    n + m. The blocks are processed a few MB at a time.
+    """
+    from scipy import fft as sfft
+
+    L = s.size
+    B = _block_len(m)
+    nf = 2 * B
+    nb = -(-L // B)
+    chunk = max(1, (1 << 20) // nf)  # ~8 MB of padded blocks at a time
+    sign = np.ones(B + 1)
+    sign[1::2] = -1.0
+    acc = np.zeros(B + 1)
+    cross = np.zeros(B + 1, dtype=complex)
+    buf = np.zeros((min(chunk, nb), nf))
+    tmp = np.empty((max(min(chunk, nb) - 1, 1), B + 1), dtype=complex)
+    prev = None
+    for c0 in range(0, nb, chunk):
+        k = min(nb, c0 + chunk) - c0
+        piece = s[c0 * B : min(L, (c0 + k) * B)]
+        kf = piece.size // B
+        buf[:kf, :B] = piece[: kf * B].reshape(kf, B)
+        if kf < k:  # the last, partial block
+            buf[kf, :] = 0.0
+            buf[kf, : piece.size - kf * B] = piece[kf * B :]
+        U = sfft.rfft(buf[:k], axis=1)
+        V = U.view(np.float64)  # (re, im) pairs, contiguous
+        q = np.einsum("ij,ij->j", V, V)
+        acc += q[0::2] + q[1::2]  # sum_j |U_j|^2
+        if k > 1:
+            np.conjugate(U[:-1], out=tmp[: k - 1])
+            tmp[: k - 1] *= U[1:]
+            cross += tmp[: k - 1].sum(axis=0)  # sum_j conj(U_j) U_{j+1}
+        if prev is not None:
+            cross += prev.conj() * U[0]
+        prev = U[-1].copy()
+    cross *= sign
+    cross += acc
+    return sfft.irfft(cross, nf)[: m + 1]
+
+
 def _acov(d: np.ndarray, segs, maxlag: int | None = None) -> np.ndarray:
     """Pooled autocovariance of an already centred series, within segments only, by FFT.
 
     gamma(k) = sum_seg sum_i d_i d_{i+k} / N (divisor N = total count: the biased,
-    positive-definite estimator).
+    positive-definite estimator). Short lag ranges (a few per cent of a segment) use the
+    blocked transform of :func:`_acov_blocked`, long ones one rfft of a fast length
+    (scipy.fft.next_fast_len >= L + maxlag + 1); both are exact up to rounding.
     """
     from scipy import fft as sfft
 
@@ -133,11 +191,78 @@ def _acov(d: np.ndarray, segs, maxlag: int | None = None) -> np.ndarray:
         L = s.size
         N += L
         m = min(maxlag, L - 1)
+        B = _block_len(m)
+        # blocked when the blocks are short against the segment; long segments (> 2 M samples),
+        # whose full-length transform runs out of cache, gain already at 8 blocks
+        if m >= 1 and (16 * B <= L or (L >= 1 << 21 and 8 * B <= L)):
+            tot[: m + 1] += _acov_blocked(s, m)
+            continue
         nfft = sfft.next_fast_len(L + m + 1, real=True)
         f = sfft.rfft(s, nfft)
-        ac = sfft.irfft(f.real**2 + f.imag**2, nfft)[: m + 1]
-        tot[: m + 1] += ac
+        pw = f.real**2
+        pw += f.imag**2
+        f.real, f.imag = pw, 0.0  # |f|^2 in place: no second full-length complex array
+        del pw
+        tot[: m + 1] += sfft.irfft(f, nfft, overwrite_x=True)[: m + 1]
+        del f
     return tot / N
+
+
+# "need" rules for _acov_lazy: 0 when the statistic is decided inside the lag range of rho,
+# else a lower bound on the number of lags that deciding it takes.
+
+def _sokal_need(rho) -> int:
+    """Sokal's window (first M >= c tau(M)) is found inside this lag range: 0. Else, as
+    tau(M) never decreases, the window lies beyond c tau(last lag)."""
+    if rho.size < 2:
+        return rho.size + 1
+    cum = 1.0 + 2.0 * np.cumsum(rho[1:] * rho[1:])
+    if np.any(np.arange(1, rho.size) >= SOKAL_C * cum):
+        return 0
+    return max(rho.size, int(math.ceil(SOKAL_C * cum[-1])))
+
+
+def _geyer_need(rho) -> int:
+    """Geyer's initial sequence ends (first negative pair, at a pair k >= 1) in range: 0."""
+    m = rho.size // 2
+    if m >= 1:
+        g = rho[0 : 2 * m : 2] + rho[1 : 2 * m : 2]
+        neg = np.nonzero(g <= 0)[0]
+        if neg.size and int(neg[0]) > 0:
+            return 0
+    return rho.size
+
+
+def _need_sokal_geyer(rho) -> int:
+    a, b = _sokal_need(rho), _geyer_need(rho)
+    return max(a, b) if (a or b) else 0
+
+
+def _acov_lazy(d, segs, maxlag, need) -> np.ndarray:
+    """_acov up to `maxlag`, computed only as far as the caller's statistics need.
+
+    Every statistic taken from the autocovariance here is a "first lag where ..." rule (Sokal's
+    window, Geyer's first negative pair, the first |rho| < 0.05), so when the rule fires inside
+    a shorter lag range the result is the same as with all lags. ``need(rho)`` returns 0 when
+    the rules fired, else a lower bound on the lags they take; the lag ranges of
+    ``_LAZY_LAGS`` (cheap blocked transforms) are tried in turn, skipping those below the bound,
+    and the full range is computed only when they do not suffice.
+    """
+    longest = max(b - a for a, b in segs)
+    full = int(min(maxlag, longest - 1))
+    hint = 0
+    for m in _LAZY_LAGS:
+        if m < hint:
+            continue
+        if 4 * m >= full:
+            break
+        g = _acov(d, segs, m)
+        if g[0] <= 0:
+            break
+        hint = need(g / g[0])
+        if not hint:
+            return g
+    return _acov(d, segs, full)
 
 
 def _sokal(r2: np.ndarray, c: float = SOKAL_C):
@@ -175,27 +300,47 @@ def _geyer(rho: np.ndarray):
     return float(max(tau, 1e-12)), 2 * k + 1, conv
 
 
-def _design(t: np.ndarray, periods, trend: bool = True) -> np.ndarray:
+def _sine_rows(t: np.ndarray, periods):
+    """(tc / span, rows cos(w tc), sin(w tc) per period) with tc = t - mean t: the regressors."""
     tc = t - t.mean()
-    cols = [np.ones_like(t)]
-    if trend:
-        span = max(np.ptp(t), 1e-300)
-        cols.append(tc / span)
-    for p in periods:
+    span = max(np.ptp(t), 1e-300)
+    S = np.empty((2 * len(periods), t.size))
+    for j, p in enumerate(periods):
         w = 2.0 * np.pi / p
-        cols += [np.cos(w * tc), np.sin(w * tc)]
-    return np.column_stack(cols)
+        np.multiply(tc, w, out=S[2 * j])
+        np.sin(S[2 * j], out=S[2 * j + 1])
+        np.cos(S[2 * j], out=S[2 * j])
+    tc /= span
+    return tc, S
 
 
-def _fit_sines(x, t, periods, trend=False):
-    """Least-squares fit of mean (+trend) + sinusoids; returns (coef, fitted sinusoid part)."""
-    X = _design(t, periods, trend)
-    # normal equations: the columns (1, scaled trend, cos, sin) are well conditioned, and this
-    # is ~10x faster than an SVD on millions of rows
-    coef = np.linalg.solve(X.T @ X, X.T @ x)
-    k0 = 2 if trend else 1
-    sines = X[:, k0:] @ coef[k0:] if periods else np.zeros_like(x)
-    return coef, sines
+def _fit_sines_both(x, t, periods):
+    """Least-squares fits of mean + sinusoids, without and with a linear trend.
+
+    Columns (1, scaled trend, cos, sin, ...) built once and shared by the two fits, solved by
+    the normal equations: the columns are well conditioned, and this is ~10x faster than an SVD
+    on millions of rows. Returns ((coef, sines) without trend, (coef, sines) with trend), the
+    fitted sinusoid parts only (no mean, no trend).
+    """
+    tcs, S = _sine_rows(t, periods)
+    k = 2 + S.shape[0]
+    G = np.empty((k, k))
+    G[0, 0] = x.size
+    G[0, 1] = tcs.sum()
+    G[1, 1] = tcs @ tcs
+    G[0, 2:] = S.sum(axis=1)
+    G[1, 2:] = S @ tcs
+    G[2:, 2:] = S @ S.T
+    G = np.triu(G) + np.triu(G, 1).T
+    rhs = np.concatenate(([x.sum(), tcs @ x], S @ x))
+    del tcs
+    out = []
+    for trend in (False, True):
+        sel = np.arange(k) if trend else np.r_[0, 2:k]
+        coef = np.linalg.solve(G[np.ix_(sel, sel)], rhs[sel])
+        k0 = 2 if trend else 1
+        out.append((coef, coef[k0:] @ S))
+    return out[0], out[1]
 
 
 def _dt(t, segs) -> float:
@@ -213,6 +358,94 @@ def _as_t(t, n):
     if t.size != n:
         raise HeadcheckError(f"t has {t.size} values for {n} samples")
     return t
+
+
+class _Run:
+    """One run prepared once: validated x (and t), segments and the intermediate results that
+    several checks use (sinusoid fits, residuals, autocovariances), computed on first use.
+
+    Each public function builds its own; :func:`diagnose` builds one and hands it to all steps,
+    so the shared pieces are computed once. The numbers are those of the separate calls.
+    """
+
+    def __init__(self, x, segments=None, t=None, need_t=False):
+        self.x = x = _as_x(x)
+        self.n = n = x.size
+        self._t_in = t
+        self._c: dict = {}
+        if need_t:  # validate t before the segments (the public functions' order of checks)
+            self._c["t"] = _as_t(t, n)
+        self.segs = _segs(n, segments)
+        self.idx = _seg_index(self.segs) if segments is not None else None
+        self.xs = x[self.idx] if self.idx is not None else x
+        self.nn = self.xs.size
+        self.maxlag = max(1000, self.nn // 4)
+
+    # -- time
+    @property
+    def t(self) -> np.ndarray:
+        if "t" not in self._c:
+            self._c["t"] = _as_t(self._t_in, self.n)
+        return self._c["t"]
+
+    @property
+    def ts(self) -> np.ndarray:
+        return self.t[self.idx] if self.idx is not None else self.t
+
+    @property
+    def dt(self) -> float:
+        if "dt" not in self._c:
+            self._c["dt"] = _dt(self.t, self.segs)
+        return self._c["dt"]
+
+    def cached(self, key, make):
+        if key not in self._c:
+            self._c[key] = make()
+        return self._c[key]
+
+    # -- sinusoid fits and residuals
+    def fit(self, periods, trend):
+        """(coef, sines) of the least-squares fit on the pooled samples (_fit_sines_both)."""
+        both = self.cached(("fit", tuple(periods)),
+                           lambda: _fit_sines_both(self.xs, self.ts, list(periods)))
+        return both[1 if trend else 0]
+
+    def residual0(self, periods):
+        """x minus the fitted sinusoids (fit without trend), zero off the segments, its
+        Moments and the centred residual d (as in variance_uncertainty / mean_uncertainty)."""
+        def make():
+            if periods:
+                _, sines = self.fit(periods, trend=False)
+                if self.idx is not None:
+                    r = np.zeros(self.n)
+                    r[self.idx] = self.xs - sines
+                else:
+                    r = self.xs - sines
+            else:
+                r = self.x
+            mr = Moments.from_array(r[self.idx] if self.idx is not None else r)
+            return mr, r - mr.mean
+        return self.cached(("res0", tuple(periods)), make)
+
+    def residual1(self, periods):
+        """x minus the fitted sinusoids (fit with trend), x kept off the segments."""
+        def make():
+            if not periods:
+                return self.x
+            _, sines = self.fit(periods, trend=True)
+            if self.idx is not None:
+                r = self.x.copy()
+                r[self.idx] = self.xs - sines
+            else:
+                r = self.xs - sines
+            return r
+        return self.cached(("res1", tuple(periods)), make)
+
+    def acov(self, key, d, need, segs=None):
+        """Pooled autocovariance of d (maxlag max(1000, nn/4)) via _acov_lazy, cached by key."""
+        return self.cached(("acov", key),
+                           lambda: _acov_lazy(d, self.segs if segs is None else segs,
+                                              self.maxlag, need))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -274,9 +507,8 @@ class VarianceUncertainty:
                 f"sd_dx={self.sd_dx:.4g} vs iid {math.sqrt(self.var_dx_iid):.4g}, {self.method})")
 
 
-def _acf_tau_var(d, segs, n):
-    """tau_var and window of a centred series from its pooled acf (Sokal on rho^2)."""
-    g = _acov(d, segs, maxlag=max(1000, n // 4))
+def _acf_tau_var(g, n):
+    """tau_var and window of a centred series from its pooled acf g (Sokal on rho^2)."""
     if g[0] <= 0:
         return 1.0, 0, True, g
     rho = g / g[0]
@@ -340,40 +572,34 @@ def variance_uncertainty(x, *, segments=None, method="auto", t=None, periodic=No
     >>> 7 < vu.tau_var < 12          # true (1 + 0.81) / (1 - 0.81) = 9.5
     True
     """
-    x = _as_x(x)
-    n = x.size
-    segs = _segs(n, segments)
-    idx = _seg_index(segs) if segments is not None else None
-    xs = x[idx] if idx is not None else x
-    mom = Moments.from_array(xs)
+    return _variance_uncertainty(_Run(x, segments, t), method=method, periodic=periodic)
+
+
+def _variance_uncertainty(run: _Run, *, method="auto", periodic=None) -> VarianceUncertainty:
+    segs = run.segs
+    mom = run.cached("mom_x", lambda: Moments.from_array(run.xs))
     nn = mom.n
     var = mom.var
     var_iid = 2.0 * var * var / nn  # (11)
     var_iid15 = (mom.mu4 - mom.mu2**2) / nn  # (15)
 
-    periods = [float(getattr(p, "period_s", p)) for p in (periodic or [])]
+    periods = tuple(float(getattr(p, "period_s", p)) for p in (periodic or []))
     var_per = 0.0
     var_rand = 0.0
-    r = x
     if periods:
-        if t is None:
+        if run._t_in is None:
             raise HeadcheckError("variance_uncertainty: periodic components need time stamps t")
-        tt = _as_t(t, n)
-        ts = tt[idx] if idx is not None else tt
-        coef, sines = _fit_sines(xs, ts, periods, trend=False)
-        r = np.zeros(n) if idx is not None else None
-        if idx is not None:
-            r[idx] = xs - sines
-        else:
-            r = xs - sines
-        T = float(sum(tt[b - 1] - tt[a] for a, b in segs)) + _dt(tt, segs) * len(segs)
-    mr = Moments.from_array(r[idx] if idx is not None else r)
-    d = r - mr.mean
-    tau, M, conv, g = _acf_tau_var(d, segs, nn)
+        tt = run.t
+        coef, _ = run.fit(periods, trend=False)
+        T = float(sum(tt[b - 1] - tt[a] for a, b in segs)) + run.dt * len(segs)
+    mr, d = run.residual0(periods)
+    # the residual's acf is shared with mean_uncertainty (Geyer), hence both rules
+    g = run.acov(("res0", periods), d, _need_sokal_geyer)
+    tau, M, conv, g = _acf_tau_var(g, nn)
     kfac = (mr.mu4 - mr.mu2**2) / nn  # (15) of the residual
     var_r = kfac * tau
     if periods:
-        dt = _dt(tt, segs)
+        dt = run.dt
         rho = g / g[0]
         tau_x, Mx, _ = _geyer(rho)
         Mx = min(Mx, rho.size - 1)
@@ -432,34 +658,24 @@ def mean_uncertainty(x, *, segments=None, t=None, periodic=None):
     >>> 0.008 < sd < 0.012
     True
     """
-    x = _as_x(x)
-    n = x.size
-    segs = _segs(n, segments)
-    idx = _seg_index(segs) if segments is not None else None
-    xs = x[idx] if idx is not None else x
-    nn = xs.size
-    periods = [float(getattr(p, "period_s", p)) for p in (periodic or [])]
+    return _mean_uncertainty(_Run(x, segments, t), periodic=periodic)
+
+
+def _mean_uncertainty(run: _Run, *, periodic=None):
+    nn = run.nn
+    periods = tuple(float(getattr(p, "period_s", p)) for p in (periodic or []))
     extra = 0.0
-    r = x
     if periods:
-        if t is None:
+        if run._t_in is None:
             raise HeadcheckError("mean_uncertainty: periodic components need time stamps t")
-        tt = _as_t(t, n)
-        ts = tt[idx] if idx is not None else tt
-        coef, sines = _fit_sines(xs, ts, periods)
-        r = np.zeros(n)
-        if idx is not None:
-            r[idx] = xs - sines
-        else:
-            r = xs - sines
-        T = float(np.ptp(ts))
+        coef, _ = run.fit(periods, trend=False)
+        T = float(np.ptp(run.ts))
         for j, p in enumerate(periods):
             A2 = coef[1 + 2 * j] ** 2 + coef[2 + 2 * j] ** 2
             wT = 2.0 * np.pi / p * T
             extra += A2 * (1.0 - math.cos(wT)) / (wT * wT)
-    rs = r[idx] if idx is not None else r
-    d = r - rs.mean()
-    g = _acov(d, segs, maxlag=max(1000, nn // 4))
+    _, d = run.residual0(periods)
+    g = run.acov(("res0", periods), d, _need_sokal_geyer)
     if g[0] <= 0:
         return 0.0, float(nn)
     tau_x, _, _ = _geyer(g / g[0])
@@ -539,16 +755,16 @@ def periodic_components(x, t, *, segments=None, alpha=0.01, candidates=None,
     -------
     list of PeriodicComponent
     """
+    return _periodic_components(_Run(x, segments, t, need_t=True), alpha=alpha,
+                                candidates=candidates,
+                                include_insignificant=include_insignificant)
+
+
+def _periodic_components(run: _Run, *, alpha=0.01, candidates=None,
+                         include_insignificant=False) -> list[PeriodicComponent]:
     from scipy import stats
 
-    x = _as_x(x)
-    n = x.size
-    t = _as_t(t, n)
-    segs = _segs(n, segments)
-    idx = _seg_index(segs) if segments is not None else None
-    xs = x[idx] if idx is not None else x
-    ts = t[idx] if idx is not None else t
-    dt = _dt(t, segs)
+    x, segs, xs, ts, dt = run.x, run.segs, run.xs, run.ts, run.dt
     T = float(ts[-1] - ts[0]) + dt
     cands = dict(candidates) if candidates is not None else {
         "schuler": SCHULER_PERIOD_S, "daily": DAILY_PERIOD_S}
@@ -695,20 +911,6 @@ class Stationarity:
                 f"p_var={self.p_var:.3g}, p_trend={self.p_trend:.3g})")
 
 
-def _remove_sines(x, t, segs, idx, periods):
-    if not periods:
-        return x
-    xs = x[idx] if idx is not None else x
-    ts = t[idx] if idx is not None else t
-    _, sines = _fit_sines(xs, ts, periods, trend=True)
-    r = x.copy()
-    if idx is not None:
-        r[idx] = xs - sines
-    else:
-        r = xs - sines
-    return r
-
-
 def stationarity(x, t, *, segments=None, n_segments=8, alpha=0.01, remove=None,
                  unit_root_tests=True) -> Stationarity:
     """Test one run for constant mean, constant variance and no linear trend.
@@ -731,15 +933,17 @@ def stationarity(x, t, *, segments=None, n_segments=8, alpha=0.01, remove=None,
         oscillation would otherwise look like a non-stationary mean).
     unit_root_tests : also run statsmodels' KPSS and ADF on the block-averaged series.
     """
+    return _stationarity(_Run(x, segments, t, need_t=True), n_segments=n_segments, alpha=alpha,
+                         remove=remove, unit_root_tests=unit_root_tests)
+
+
+def _stationarity(run: _Run, *, n_segments=8, alpha=0.01, remove=None,
+                  unit_root_tests=True) -> Stationarity:
     from scipy import stats
 
-    x = _as_x(x)
-    n = x.size
-    t = _as_t(t, n)
-    segs = _segs(n, segments)
-    idx = _seg_index(segs) if segments is not None else None
-    periods = [float(getattr(p, "period_s", p)) for p in (remove or [])]
-    r = _remove_sines(x, t, segs, idx, periods)
+    n, t, segs, idx = run.n, run.t, run.segs, run.idx
+    periods = tuple(float(getattr(p, "period_s", p)) for p in (remove or []))
+    r = run.residual1(periods)
     J = int(max(2, n_segments))
     edges = np.linspace(0, n, J + 1).astype(int)
     pieces = []  # (j, a, b)
@@ -752,15 +956,20 @@ def stationarity(x, t, *, segments=None, n_segments=8, alpha=0.01, remove=None,
     means, counts, varis = np.zeros(J), np.zeros(J), np.zeros(J)
     mom_j = [Moments.empty() for _ in range(J)]
     for j, a, b in pieces:
-        mom_j[j] = mom_j[j].merge(Moments.from_array(r[a:b]))
+        # count, mean and M2 are all that is used (M3, M4 do not enter mean, M2 of a merge)
+        rp = r[a:b]
+        mp = float(rp.mean())
+        dp = rp - mp
+        mom_j[j] = mom_j[j].merge(Moments(int(rp.size), mp, float(dp @ dp), 0.0, 0.0))
+    del dp
     for j in range(J):
         means[j], counts[j], varis[j] = mom_j[j].mean, mom_j[j].n, mom_j[j].var
     for j, a, b in pieces:
-        d[a:b] = r[a:b] - means[j]
+        np.subtract(r[a:b], means[j], out=d[a:b])
     ok = counts >= 4
     psegs = [(a, b) for _, a, b in pieces]
     nn = int(sum(b - a for a, b in psegs))
-    g = _acov(d, psegs, maxlag=max(1000, nn // 4))
+    g = _acov_lazy(d, psegs, max(1000, nn // 4), _need_sokal_geyer)
     if g[0] <= 0:
         raise HeadcheckError("stationarity: the series is constant")
     rho = g / g[0]
@@ -769,9 +978,13 @@ def stationarity(x, t, *, segments=None, n_segments=8, alpha=0.01, remove=None,
     nj_mean = nn / max(len(pieces), 1)
     tau_x = max(tau_x, 1e-6) / max(1.0 - (2.0 * Mx + 1.0) / nj_mean, 0.5)
     tau_v, _, _ = _sokal(rho * rho)
-    dd = np.concatenate([d[a:b] for a, b in psegs])
-    mu2 = float(np.mean(dd * dd))
-    mu4 = float(np.mean(dd**4))
+    s2 = s4 = 0.0
+    for a, b in psegs:
+        q = d[a:b] * d[a:b]
+        s2 += float(q.sum())
+        s4 += float(q @ q)
+    mu2, mu4 = s2 / nn, s4 / nn
+    del d
     c = max((mu4 / mu2**2 - 1.0) * tau_v, 1e-12)
     sj = np.sqrt(g[0] * tau_x / np.where(ok, counts, 1))
     w = np.where(ok, 1.0 / sj**2, 0.0)
@@ -791,14 +1004,20 @@ def stationarity(x, t, *, segments=None, n_segments=8, alpha=0.01, remove=None,
     rs = r[idx] if idx is not None else r
     ts = t[idx] if idx is not None else t
     tc = ts - ts.mean()
-    sxx = float(np.sum(tc * tc))
-    slope = float(np.sum(tc * (rs - rs.mean())) / sxx) if sxx > 0 else float("nan")
-    e = np.zeros(n)
+    sxx = float(tc @ tc)
+    ec = rs - rs.mean()
+    slope = float((tc @ ec) / sxx) if sxx > 0 else float("nan")
+    tc *= slope
+    ec -= tc
+    del tc
     if idx is not None:
-        e[idx] = rs - rs.mean() - slope * tc
+        e = np.zeros(n)
+        e[idx] = ec
     else:
-        e = rs - rs.mean() - slope * tc
-    ge = _acov(e, segs, maxlag=max(1000, nn // 4))
+        e = ec
+    del ec
+    ge = _acov_lazy(e, segs, max(1000, nn // 4), _geyer_need)
+    del e
     tau_e, _, _ = _geyer(ge / ge[0]) if ge[0] > 0 else (1.0, 0, True)
     slope_sd = math.sqrt(ge[0] * max(tau_e, 1e-6) / sxx) if sxx > 0 else float("nan")
     p_trend = float(2 * stats.norm.sf(abs(slope / slope_sd))) if slope_sd > 0 else float("nan")
@@ -1005,28 +1224,44 @@ def error_law(x, *, sigma_ref, reference_law="normal", segments=None, alpha=0.01
 
     if reference_law not in LAW_KURTOSIS:
         raise HeadcheckError(f"unknown reference law {reference_law!r}; use normal or uniform")
-    x = _as_x(x)
-    n = x.size
-    segs = _segs(n, segments)
-    idx = _seg_index(segs) if segments is not None else None
-    xs = x[idx] if idx is not None else x
-    nn = xs.size
-    mean = float(xs.mean())
+    return _error_law(_Run(x, segments), sigma_ref=sigma_ref, reference_law=reference_law,
+                      alpha=alpha)
+
+
+def _need_law(rho) -> int:
+    """Sokal's window and the first |rho| < 0.05 (the normality test's stride) in range."""
+    a = _sokal_need(rho)
+    b = 0 if np.any(np.abs(rho) < 0.05) else rho.size
+    return max(a, b) if (a or b) else 0
+
+
+def _error_law(run: _Run, *, sigma_ref, reference_law="normal", alpha=0.01) -> ErrorLaw:
+    from scipy import stats
+
+    from .models import LAW_KURTOSIS
+
+    n, segs, idx, xs, nn = run.n, run.segs, run.idx, run.xs, run.nn
+    mom = run.cached("mom_x", lambda: Moments.from_array(xs))  # shared with the variance
+    mean = mom.mean
+    mu2, mu3, mu4 = mom.m2 / nn, mom.m3 / nn, mom.m4 / nn
     d = xs - mean
     d2 = d * d
-    mu2 = float(d2.mean())
-    mu3 = float((d2 * d).mean())
-    mu4 = float((d2 * d2).mean())
-    mu6 = float((d2**3).mean())
-    mu8 = float((d2**4).mean())
+    d4 = d2 * d2
+    mu6 = float(np.dot(d4, d2) / nn)
+    mu8 = float(np.dot(d4, d4) / nn)
+    del d2, d4
     g_x = mu4 / mu2**2 - 3.0
     # delta method for b2 = mu4 / mu2^2 (symmetric law; for the normal law this is 24/n)
     vb = ((mu8 - mu4**2) / mu2**4 - 4 * mu4 * (mu6 - mu4 * mu2) / mu2**5
           + 4 * mu4**2 * (mu4 - mu2**2) / mu2**6)
-    full = x - mean if idx is None else np.zeros(n)
-    if idx is not None:
+    if idx is None:
+        full = d
+    else:
+        full = np.zeros(n)
         full[idx] = d
-    g = _acov(full, segs, maxlag=max(1000, nn // 4))
+    del d
+    g = _acov_lazy(full, segs, run.maxlag, _need_law)
+    del full
     rho = g / g[0]
     _, M, _ = _sokal(rho * rho)
     tau4 = 1.0 + 2.0 * float(np.sum(rho[1 : M + 1] ** 4))
@@ -1118,6 +1353,50 @@ class AllanResult:
                 f"{self.correlation_time_s:.4g} s, decimation {self.decimation_s:.4g} s)")
 
 
+def _oadev_freq(y, rate):
+    """allantools.oadev(y, rate, data_type="freq", taus="octave") for a finite series y.
+
+    Same phase, taus, formula and output (allantools' remove_small_ns is used); the sum of
+    squared second differences of the phase, sum (x_{i+2m} - 2 x_{i+m} + x_i)^2, is accumulated
+    over cache-sized chunks instead of three full-length temporaries per tau (same terms,
+    summed in another order: equal up to rounding; tests compare it with allantools.oadev).
+    """
+    from allantools import allantools as _at
+
+    # frequency2phase without its copies: phase = [0, cumsum(y - mean y) / rate] (y is finite,
+    # so allantools' trimming of leading / trailing NaNs does nothing)
+    N = y.size + 1
+    phase = np.empty(N)
+    phase[0] = 0.0
+    np.cumsum(y - np.nanmean(y), out=phase[1:])
+    phase[1:] *= 1.0 / float(rate)
+    # tau_generator(phase, rate, "octave"): m = 1, 2, 4, ... < N
+    maxn = np.floor(np.log2(N))
+    ms = np.round((1.0 / rate) * np.logspace(0, int(maxn), int(maxn + 1), base=2.0) * rate)
+    ms = np.unique(ms[(ms < N) & (ms > 0)])
+    taus = ms / float(rate)
+    ad, ade, adn = np.zeros_like(taus), np.zeros_like(taus), np.zeros_like(taus)
+    C = 1 << 15
+    buf = np.empty(C)
+    for i, mj in enumerate(ms):
+        mj = int(mj)
+        nv = N - 2 * mj
+        ssq = 0.0
+        if nv <= 0:
+            nv = 1
+        else:
+            for c in range(0, nv, C):
+                k = min(C, nv - c)
+                v = buf[:k]
+                np.multiply(phase[mj + c : mj + c + k], 2.0, out=v)
+                np.subtract(phase[2 * mj + c : 2 * mj + c + k], v, out=v)
+                v += phase[c : c + k]
+                ssq += float(v @ v)
+        dev = np.sqrt(ssq / (2.0 * nv)) / mj * rate
+        ad[i], ade[i], adn[i] = dev, dev / np.sqrt(nv), nv
+    return _at.remove_small_ns(taus, ad, ade, adn)
+
+
 def allan(x, rate, *, segments=None) -> AllanResult:
     """Overlapping Allan deviation of the difference series (allantools, data_type="freq").
 
@@ -1134,8 +1413,6 @@ def allan(x, rate, *, segments=None) -> AllanResult:
     >>> 0.05 < a.correlation_time_s < 0.2    # white noise: ~ dt = 0.1 s
     True
     """
-    import allantools
-
     x = _as_x(x)
     segs = _segs(x.size, segments)
     a0, b0 = max(segs, key=lambda s: s[1] - s[0])
@@ -1143,8 +1420,7 @@ def allan(x, rate, *, segments=None) -> AllanResult:
     seg = seg - seg.mean()
     with _warnings.catch_warnings():
         _warnings.simplefilter("ignore")
-        taus, ad, ade, _ = allantools.oadev(seg, rate=float(rate), data_type="freq",
-                                            taus="octave")
+        taus, ad, ade, _ = _oadev_freq(seg, float(rate))
     taus, ad, ade = (np.asarray(v, dtype=float) for v in (taus, ad, ade))
     ok = np.isfinite(ad) & (ad > 0)
     taus, ad, ade = taus[ok], ad[ok], ade[ok]
@@ -1222,29 +1498,32 @@ def diagnose(x, t, *, sigma_ref=None, reference_law="normal", segments=None,
     -------
     RunDiagnostics
     """
-    x = _as_x(x)
-    n = x.size
-    t = _as_t(t, n)
-    segs = _segs(n, segments)
-    dt = _dt(t, segs)
+    # One prepared run shared by all steps: the sinusoid fits, the residuals and their
+    # autocovariances are computed once (each public step called alone gives the same numbers).
+    run = _Run(x, segments, t, need_t=True)
+    ts, dt = run.ts, run.dt
     rate = 1.0 / dt
-    idx = _seg_index(segs) if segments is not None else None
-    ts = t[idx] if idx is not None else t
     T = float(ts[-1] - ts[0]) + dt
     warn: list[str] = []
 
-    per = periodic_components(x, t, segments=segments, alpha=alpha)
+    per = _periodic_components(run, alpha=alpha)
     removed = [c for c in per if c.removed]
-    vu = variance_uncertainty(x, segments=segments, t=t, periodic=removed)
-    mean_sd, n_eff_mean = mean_uncertainty(x, segments=segments, t=t, periodic=removed)
-    st = stationarity(x, t, segments=segments, alpha=alpha, remove=removed)
-    law = (error_law(x, sigma_ref=float(sigma_ref), reference_law=reference_law,
-                     segments=segments, alpha=alpha) if sigma_ref is not None else None)
+    vu = _variance_uncertainty(run, periodic=removed)
+    mean_sd, n_eff_mean = _mean_uncertainty(run, periodic=removed)
+    st = _stationarity(run, alpha=alpha, remove=removed)
+    if sigma_ref is not None:
+        from .models import LAW_KURTOSIS
+
+        if reference_law not in LAW_KURTOSIS:
+            raise HeadcheckError(f"unknown reference law {reference_law!r}; use normal or uniform")
+        law = _error_law(run, sigma_ref=float(sigma_ref), reference_law=reference_law,
+                         alpha=alpha)
+    else:
+        law = None
     # Allan deviation of the residual: a removed sinusoid would dominate adev^2 tau near P/2
-    r = _remove_sines(x, t, segs, idx, [c.period_s for c in removed])
+    r = run.residual1(tuple(c.period_s for c in removed))
     al = allan(r, rate, segments=segments)
-    xs = x[idx] if idx is not None else x
-    mean = float(xs.mean())
+    mean = float(run.xs.mean())
 
     infl = math.sqrt(vu.var_dx / vu.var_dx_iid) if vu.var_dx_iid > 0 else float("nan")
     if infl > 1.2:
