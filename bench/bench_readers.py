@@ -8,8 +8,9 @@ CSV, reference at 50 Hz CSV; 12 h (``--quick``: 1 h). Times in one run:
 * headcheck read + align + moments (NMEA tested / CSV tested, CSV reference);
 * a naive pipeline: pandas.read_csv + numpy.interp of the raw heading (wrong across north);
 * pynmea2 parsing of the tested NMEA file on a subsample, extrapolated per line (stated);
-* peak RSS of the headcheck pair in a subprocess (resource.getrusage), and of the streaming
-  path on a file 10x shorter vs the full one (flat memory).
+* peak RSS (VmHWM) of the headcheck pair in a subprocess, and of the streaming path on a
+  file 10x shorter, the full one and one 10x longer (flat memory: the long/full ratio should
+  be ~1; ``--no-long`` skips the long pair, which is written block by block and deleted).
 
 Output files go to bench/out/ (gitignored).
 """
@@ -100,6 +101,31 @@ def generate(hours, tag, rng):
     return p, nt
 
 
+def generate_long(hours, block_hours, tag, rng):
+    """NMEA tested + CSV reference pair written block by block (bounded generator memory)."""
+    p = {"nmea": OUT / f"tested_{tag}.nmea", "ref": OUT / f"reference_{tag}.csv"}
+    nb = int(round(hours / block_hours))
+    nt_b, nr_b = int(block_hours * 3600 * 100), int(block_hours * 3600 * 50)
+    for path in p.values():
+        path.unlink(missing_ok=True)
+    for b in range(nb):
+        tt = T0 + (b * nt_b + np.arange(nt_b)) * 0.01 + 0.003
+        tr = T0 + (b * nr_b + np.arange(nr_b)) * 0.02
+        ht = heading_truth(tt - T0) + 0.02 + rng.normal(0, 0.01, nt_b)
+        hr = heading_truth(tr - T0) + rng.normal(0, 0.005, nr_b)
+        part = {k: OUT / f"part_{k}.tmp" for k in p}
+        write_nmea(part["nmea"], tt, ht % 360)
+        write_csv(part["ref"], tr, hr % 360)
+        for k in p:
+            data = part[k].read_bytes()
+            if k == "ref" and b:
+                data = data[data.index(b"\n") + 1:]  # header only once
+            with open(p[k], "ab") as f:
+                f.write(data)
+            part[k].unlink()
+    return p, nb * nt_b
+
+
 def timed(fn, *a, **k):
     t = time.perf_counter()
     r = fn(*a, **k)
@@ -178,6 +204,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="1 h instead of 12 h")
     ap.add_argument("--pynmea2-lines", type=int, default=200_000)
+    ap.add_argument("--no-long", action="store_true", help="skip the 10x longer streaming pair")
     args = ap.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     hours = 1.0 if args.quick else 12.0
@@ -204,6 +231,13 @@ def main(argv=None):
     res["memory_pair_nmea"] = child("pair", p["nmea"], p["ref"])
     res["memory_stream_tenth"] = child("stream", ps["nmea"], ps["ref"])
     res["memory_stream_full"] = child("stream", p["nmea"], p["ref"])
+    if not args.no_long:
+        t = time.perf_counter()
+        pl_, nl_ = generate_long(hours * 10, hours, "long", rng)
+        print(f"generated {hours * 10} h streaming pair ({nl_} tested lines) in {time.perf_counter() - t:.1f} s")
+        res["memory_stream_long"] = child("stream", pl_["nmea"], pl_["ref"])
+        for path in pl_.values():
+            path.unlink(missing_ok=True)
     (OUT / "bench_readers.json").write_text(json.dumps(res, indent=2))
 
     h, c, nv = res["headcheck_nmea"], res["headcheck_csv"], res["naive_pandas"]
@@ -219,8 +253,13 @@ def main(argv=None):
     m = res["memory_pair_nmea"]
     print(f"peak RSS, NMEA+CSV pair in memory: {m['peak_mb']:.0f} MB (after imports {m['after_imports_mb']:.0f} MB; target < 400)")
     s1, s2 = res["memory_stream_tenth"], res["memory_stream_full"]
-    print(f"streaming peak RSS: {s1['peak_mb']:.0f} MB on {hours / 10} h, {s2['peak_mb']:.0f} MB on {hours} h "
-          f"(n {s1['n']} vs {s2['n']})")
+    print(f"streaming peak RSS: {s1['peak_mb']:.0f} MB on {hours / 10} h ({s1['s']:.1f} s), "
+          f"{s2['peak_mb']:.0f} MB on {hours} h ({s2['s']:.1f} s) (n {s1['n']} vs {s2['n']})")
+    if "memory_stream_long" in res:
+        s3 = res["memory_stream_long"]
+        print(f"streaming peak RSS on {hours * 10} h: {s3['peak_mb']:.0f} MB ({s3['s']:.1f} s, n {s3['n']})")
+        print(f"RATIO streaming peak RSS, {hours * 10} h / {hours} h: {s3['peak_mb'] / s2['peak_mb']:.2f} "
+              f"(target: flat, ~1)")
 
 
 if __name__ == "__main__":

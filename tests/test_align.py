@@ -306,3 +306,68 @@ def test_real_seapath_vs_gyro():
     assert accounted(al, sp, g1)
     d = al.to_dict()
     assert d["n"] == 500 and d["sd_x"] > 0
+
+
+# --------------------------------------------------------------------------- exact fast kernels
+
+
+_special = st.sampled_from([0.0, -0.0, 180.0, -180.0, 359.99999999999994, -1e-300, 1e-300, 179.99999999999997,
+                            -179.99999999999997, 360.0, -360.0, np.nan])
+
+
+@given(st.lists(st.one_of(st.floats(-720, 720, allow_nan=False), _special), min_size=0, max_size=300))
+@settings(max_examples=150, deadline=None)
+def test_kernels_bitwise_equal_numpy(vals):
+    """The memory/speed kernels in align give numpy's (and angles') bits, signed zeros included."""
+    from headcheck import align as A
+    from headcheck.angles import wrap180
+
+    a = np.asarray(vals, dtype=float)
+
+    def same(x, y):
+        assert np.array_equal(x, y, equal_nan=True) and np.array_equal(np.signbit(x), np.signbit(y))
+
+    same(A._unwrap360(a), np.unwrap(a, period=360.0))
+    same(A._wrap180_owned(a.copy()), np.asarray(wrap180(a), dtype=float))
+    if a.size >= 2:
+        x = np.cumsum(np.abs(np.nan_to_num(a)) + 0.5)
+        same(A._gradient(np.nan_to_num(a), x), np.gradient(np.nan_to_num(a), x))
+        same(A._gradient(np.nan_to_num(a), np.arange(a.size) * 0.02), np.gradient(np.nan_to_num(a), np.arange(a.size) * 0.02))
+
+
+def test_kernels_blocked_paths(monkeypatch):
+    """Small blocks: the blocked unwrap (many jumps), gaps and gradient still equal numpy."""
+    from headcheck import align as A
+
+    monkeypatch.setattr(A, "_BLOCK", 97)
+    rng = np.random.default_rng(5)
+    h = np.mod(rng.normal(0, 170, 20011).cumsum(), 360.0)  # thousands of jumps
+    np.testing.assert_array_equal(A._unwrap360(h), np.unwrap(h, period=360.0))
+    t = np.cumsum(rng.exponential(1.0, 20011))
+    np.testing.assert_array_equal(A._gap_intervals(t, 3.0)[2], np.flatnonzero(np.diff(t) > 3.0))
+    np.testing.assert_array_equal(A._gradient(h, t), np.gradient(h, t))
+
+
+@given(st.lists(st.floats(0, 50), min_size=1, max_size=60, unique=True),
+       st.lists(st.floats(0, 50), min_size=1, max_size=60, unique=True), st.floats(0.01, 3))
+@settings(max_examples=150, deadline=None)
+def test_nearest_matches_brute_force(ts, tf, tol):
+    """Nearest pairing: each faster sample to the closest claimant (ties: nearer, then the
+    earlier slow sample); checked against an O(n m) Python loop."""
+    from headcheck.align import _nearest
+
+    ts, tf = np.sort(ts), np.sort(tf)
+    got, _ = _nearest(ts, tf, tol)
+    claims = {}
+    for i, s in enumerate(ts):
+        j = int(np.searchsorted(tf, s))
+        cands = [k for k in (j - 1, j) if 0 <= k < tf.size]
+        dl = abs(s - tf[cands[0]])
+        k = cands[-1] if len(cands) == 2 and abs(tf[cands[-1]] - s) < dl else cands[0]
+        d = abs(s - tf[k])
+        if d <= tol and (k not in claims or (d, i) < claims[k]):
+            claims[k] = (d, i)
+    want = np.full(ts.size, -1)
+    for k, (_, i) in claims.items():
+        want[i] = k
+    np.testing.assert_array_equal(got, want)

@@ -403,3 +403,131 @@ def test_fuzz_mutated_csv(tmp_path, edits):
         assert d.x.size + sum(d.rejected.values()) == d.lines
     except InputError:
         pass
+
+
+# --------------------------------------------------------------------------- fixed-layout fast paths
+
+
+def _read_general(p, monkeypatch, **kw):
+    """The same file through the general scans only (fast paths switched off)."""
+    import headcheck.readers as R
+
+    with monkeypatch.context() as m:
+        m.setattr(R, "_FAST_MIN", 10 ** 12)
+        m.setattr(R, "_fixed_csv", lambda *a, **k: None)
+        m.setattr(R, "_fixed_csv_rows", lambda *a, **k: None)
+        return read_heading(p, **kw)
+
+
+def _same_log(a: HeadingLog, b: HeadingLog):
+    assert (a.lines, a.rejected, a.first_bad, a.skipped, a.address, a.source, a.time_basis) == \
+        (b.lines, b.rejected, b.first_bad, b.skipped, b.address, b.source, b.time_basis)
+    np.testing.assert_array_equal(a.t, b.t)
+    np.testing.assert_array_equal(a.heading, b.heading)
+
+
+@given(st.lists(st.tuples(st.floats(0, 359.999), st.sampled_from(["ok", "ok", "ok", "cs", "mode", "big", "junk"])),
+                min_size=70, max_size=160),
+       st.sampled_from(["dec", "iso", "none"]), st.booleans(), st.sampled_from(["HEHDT", "INTHS", "GPHDT"]))
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_nmea_fixed_layout_equals_general_scan(tmp_path_factory, monkeypatch, items, stamp, crlf, addr):
+    """Fixed-width logs take the fixed-column path; its result must equal the general scan's,
+    and the kept headings must be Python's float() of the lines with a correct checksum."""
+    d = tmp_path_factory.mktemp("fx")
+    lines, expect = [], []
+    for i, (h, kind) in enumerate(items):
+        hs = f"{h:07.3f}" if kind != "big" else "361.000"
+        tail = "T" if addr.endswith("HDT") else ("A" if kind != "mode" else "V")
+        body = f"{addr},{hs},{tail}"
+        c = xor_checksum(body)
+        if kind == "cs":
+            c = "%02X" % ((int(c, 16) + 1) % 256)
+        s = f"${body}*{c}"
+        if kind == "junk":
+            s = s.replace(",", ";", 1)
+        pre = {"dec": f"{1000 + i * 0.25:09.3f},", "iso": f"2024-06-01T00:{i // 60 % 60:02d}:{i % 60:02d}.500Z ",
+               "none": ""}[stamp]
+        lines.append(pre + s)
+        if kind in ("ok",) or (kind == "mode" and addr.endswith("HDT")):
+            expect.append(float(hs))
+    p = d / "fx.nmea"
+    p.write_bytes(("\r\n" if crlf else "\n").join(lines).encode() + (b"\r\n" if crlf else b"\n"))
+    kw = {"start_time": 0.0, "rate": 4.0} if stamp == "none" else {}
+    if not expect:
+        with pytest.raises(InputError):
+            read_heading(p, **kw)
+        return
+    fast = read_heading(p, **kw)
+    _same_log(fast, _read_general(p, monkeypatch, **kw))
+    np.testing.assert_array_equal(fast.heading, np.mod(expect, 360.0))
+    assert accounted(fast)
+
+
+def test_nmea_fixed_layout_mixed_sentences(tmp_path, monkeypatch):
+    """Interleaved sentence types (lines of several lengths) and a blank line: same as general."""
+    rows = []
+    for i in range(300):
+        rows.append(sentence(f"HEHDT,{(350 + i * 0.07) % 360:06.2f},T", f"{100 + i * 0.5:.3f}", ","))
+        if i % 3 == 0:
+            rows.append(sentence("TIROT,-0003.0,A", f"{100 + i * 0.5 + 0.1:.3f}", ","))
+        if i == 150:
+            rows.append("")
+            rows.append(sentence("HEHDT,12.5,T", f"{100 + i * 0.5 + 0.2:.3f}", ","))  # other width
+    p = tmp_path / "mix.nmea"
+    p.write_text("\n".join(rows) + "\n")
+    fast = read_heading(p)
+    _same_log(fast, _read_general(p, monkeypatch))
+    assert fast.skipped == {"TIROT": 100, "blank": 1} and fast.n == 301 and accounted(fast)
+
+
+@pytest.mark.parametrize("neg", [False, True])
+def test_fixed_csv_equals_polars(tmp_path, monkeypatch, neg):
+    """A fixed-layout numeric CSV parsed at fixed columns gives polars' values (independent
+    parser) and the same log as the polars path."""
+    import polars as pl
+
+    rng = np.random.default_rng(7)
+    n = 6000  # above the size where the fixed-column path is tried
+    t = 1717200000.0 + np.arange(n) * 0.02
+    h = rng.uniform(0, 179.999, n)
+    fmt = "{:.3f},-{:07.3f},{:d}\n" if neg else "{:.3f},{:07.3f},{:d}\n"
+    p = tmp_path / "fx.csv"
+    p.write_text("time,heading,flag\n" + "".join(fmt.format(a, b, i % 7) for i, (a, b) in enumerate(zip(t, h))))
+    ref = pl.read_csv(p, schema_overrides={"time": pl.Float64, "heading": pl.Float64})
+    log = read_heading(p)
+    np.testing.assert_array_equal(log.t, ref["time"].to_numpy())
+    np.testing.assert_array_equal(log.heading, np.mod(ref["heading"].to_numpy(), 360.0))
+    _same_log(log, _read_general(p, monkeypatch))
+    assert log.t.flags.writeable and log.heading.flags.writeable
+
+
+def test_nmea_pieces_and_chunks_do_not_change_the_result(tmp_path, monkeypatch):
+    """Splitting a chunk into pieces (and the file into chunks) is invisible in the result."""
+    import headcheck.readers as R
+
+    rows = [sentence(f"HEHDT,{(i * 0.37) % 360:07.3f},T", f"{1000 + i * 0.1:.3f}", ",") for i in range(4000)]
+    rows[1234] = rows[1234].replace("HEHDT", "HEHDX")  # checksum now wrong
+    rows[2000] = ""
+    p = tmp_path / "pieces.nmea"
+    p.write_text("\n".join(rows) + "\n")
+    whole = read_heading(p)
+    with monkeypatch.context() as m:
+        m.setattr(R, "_PIECE_BYTES", 3000)
+        _same_log(whole, R.read_nmea(p, chunk_bytes=20000))
+        _same_log(whole, read_heading(p))
+    assert whole.rejected == {"bad_checksum": 1} and whole.skipped == {"blank": 1} and accounted(whole)
+
+
+@pytest.mark.parametrize("col", [3, 12, 20, 33])
+def test_nmea_newline_inside_a_fixed_width_row(tmp_path, monkeypatch, col):
+    """A newline in the middle of one row of a fixed-width file makes two short lines: the
+    line numbers after it must still be those of the general scan."""
+    rows = [sentence(f"HEHDT,{(i * 0.37) % 360:07.3f},T", f"{1000 + i * 0.1:.3f}", ",") for i in range(400)]
+    b = bytearray(("\n".join(rows) + "\n").encode())
+    width = len(rows[0]) + 1
+    b[50 * width + col] = 10
+    p = tmp_path / "nl.nmea"
+    p.write_bytes(bytes(b))
+    fast = read_heading(p)
+    _same_log(fast, _read_general(p, monkeypatch))
+    assert fast.lines == 401 and accounted(fast)

@@ -28,6 +28,10 @@ Choices (documented, beyond the paper):
 * **Accounting.** For each channel every sample read is ``used`` or counted under
   ``outside_overlap``, ``in_gap`` (inside a gap of the other channel) or ``unpaired``; the
   reader's own rejections are listed alongside.
+
+Implementation note: unwrap, gradient, wrap180 and the pairing run as blocked or sparse
+kernels that reproduce numpy's results bit for bit (tested), with smaller temporaries;
+derived arrays (median periods, gaps, the reference unwrap) are computed once per call.
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .angles import circular_interp, unwrap_deg, wrap180, wrap360
+from .angles import circular_interp, wrap180, wrap360
 from .errors import InputError
 from .readers import HeadingLog
 from .stats import Moments
@@ -49,7 +53,8 @@ DEFAULT_MAX_OFFSET_S = 10.0
 
 
 def _median_period(t) -> float:
-    return float(np.median(np.diff(t))) if len(t) > 1 else float("nan")
+    # overwrite_input: the same partition and value, without a second copy of the steps
+    return float(np.median(np.diff(t), overwrite_input=True)) if len(t) > 1 else float("nan")
 
 
 def _f(v):
@@ -191,13 +196,107 @@ def apply_correction(heading, table):
     return wrap360(h + corr)
 
 
+# --------------------------------------------------------------------------- fast exact kernels
+
+
+def _unwrap360(h):
+    """``np.unwrap(h, period=360)`` with the same bits, computing the correction only at jumps
+    (blocks for the differences, one output array)."""
+    p = np.asarray(h, dtype=float)
+    if p.ndim != 1 or p.size < 2:
+        return np.unwrap(p, period=360.0)
+    n = p.size
+    js, ds = [], []
+    for a in range(0, n - 1, _BLOCK):
+        b = min(a + _BLOCK, n - 1)
+        dd = p[a + 1:b + 1] - p[a:b]  # == np.diff(p)[a:b]
+        jj = np.flatnonzero(~(np.abs(dd) < 180.0))  # NaN counts as a jump, as in numpy
+        if jj.size:
+            js.append(jj + a)
+            ds.append(dd[jj])
+    up = p.copy()
+    if not js:
+        up[1:] += 0.0  # the cumsum of zero corrections (turns -0.0 into 0.0 as numpy does)
+        return up
+    j = np.concatenate(js)
+    d = np.concatenate(ds)
+    ddmod = np.mod(d - (-180.0), 360.0) + (-180.0)
+    np.copyto(ddmod, 180.0, where=(ddmod == -180.0) & (d > 0))
+    # numpy adds the running sum of a correction array that is zero off the jumps; adding
+    # +0.0 changes no partial sum (no correction is -0.0), so the running sum is the cumsum
+    # of the corrections at the jumps, constant in between
+    cs = np.cumsum(ddmod - d)
+    if j.size <= 4096:
+        up[1:j[0] + 1] += 0.0
+        bounds = np.append(j, n - 1) + 1
+        for k in range(j.size):
+            up[bounds[k]:bounds[k + 1]] += cs[k]
+        return up
+    for a in range(0, n - 1, _BLOCK):
+        b = min(a + _BLOCK, n - 1)
+        k = np.searchsorted(j, np.arange(a, b), side="right") - 1
+        up[a + 1:b + 1] += np.where(k >= 0, cs[np.maximum(k, 0)], 0.0)
+    return up
+
+
+def _wrap180_owned(d):
+    """``angles.wrap180`` of a float64 array that may be overwritten (same bits).
+
+    For |d| < 360, remainder(d, 360) is d + 360 (rounded) for d < 0 and d (-0.0 -> 0.0)
+    otherwise, so no fmod is needed; anything else goes to wrap180."""
+    d = np.asarray(d, dtype=float)
+    if d.ndim != 1 or not d.size or not (np.abs(d).max() < 360.0):
+        return np.asarray(wrap180(d), dtype=float)
+    neg = d < 0
+    np.add(d, 360.0, out=d, where=neg)
+    np.logical_not(neg, out=neg)
+    np.add(d, 0.0, out=d, where=neg)
+    np.greater(d, 180.0, out=neg)
+    np.subtract(d, 360.0, out=d, where=neg)
+    return d
+
+
+def _dot(a, b) -> float:
+    # numpy's pairwise sum: BLAS dot stalls on busy machines and is no more accurate
+    return float(np.multiply(a, b).sum())
+
+
+class _Prep:
+    """Derived arrays of one align() call (median period, gaps, unwrap), by array identity."""
+
+    def __init__(self):
+        self._d: dict = {}
+
+    def _get(self, key, a, fn):
+        v = self._d.get((key, id(a)))
+        if v is None or v[0] is not a:
+            v = (a, fn())
+            self._d[(key, id(a))] = v
+        return v[1]
+
+    def period(self, t):
+        return self._get("period", t, lambda: _median_period(t))
+
+    def gaps(self, t, max_gap):
+        return self._get(("gaps", float(max_gap)), t, lambda: _gap_intervals(t, max_gap))
+
+    def unwrap(self, h):
+        return self._get("unwrap", h, lambda: _unwrap360(h))
+
+
 # --------------------------------------------------------------------------- core pieces
 
 
 def _gap_intervals(t, max_gap):
     """(start_time, end_time, index_before) of steps longer than max_gap."""
-    d = np.diff(t)
-    i = np.flatnonzero(d > max_gap)
+    t = np.asarray(t)
+    if t.ndim != 1 or t.size <= _BLOCK:
+        i = np.flatnonzero(np.diff(t) > max_gap)
+    else:
+        n1 = t.size - 1
+        parts = [np.flatnonzero((t[a + 1:min(a + _BLOCK, n1) + 1] - t[a:min(a + _BLOCK, n1)]) > max_gap) + a
+                 for a in range(0, n1, _BLOCK)]
+        i = np.concatenate(parts)
     return t[i], t[i + 1], i
 
 
@@ -218,27 +317,53 @@ def _nearest(ts, tf, tol, taken=None):
     the others get -1. ``taken`` marks faster samples already used (then -1 as well).
     """
     n = ts.size
-    out = np.full(n, -1, dtype=np.int64)
+    ity = np.int32 if tf.size < (1 << 31) - 1 else np.int64  # indices: half the memory
+    out = np.full(n, -1, dtype=ity)
     if tf.size == 0 or n == 0:
         return out, np.zeros(n)
-    j = np.searchsorted(tf, ts)
-    jl = np.clip(j - 1, 0, tf.size - 1)
-    jr = np.clip(j, 0, tf.size - 1)
-    dl = np.abs(ts - tf[jl])
-    dr = np.abs(tf[jr] - ts)
-    pick = np.where(dr < dl, jr, jl)
-    dist = np.minimum(dl, dr)
+    # the same elementwise formulas, evaluated in blocks (memory)
+    pick = np.empty(n, dtype=ity)
+    dist = np.empty(n)
+    for a in range(0, n, _BLOCK):
+        tsb = ts[a:a + _BLOCK]
+        j = np.searchsorted(tf, tsb)
+        jl = np.clip(j - 1, 0, tf.size - 1)
+        jr = np.clip(j, 0, tf.size - 1)
+        dl = np.abs(tsb - tf[jl])
+        dr = np.abs(tf[jr] - tsb)
+        pick[a:a + tsb.size] = np.where(dr < dl, jr, jl)
+        dist[a:a + tsb.size] = np.minimum(dl, dr)
+    del j, jl, jr, dl, dr
     ok = dist <= tol
     if taken is not None:
         ok &= ~taken[pick]
     cand = np.flatnonzero(ok)
     if cand.size:
         pj = pick[cand]
-        order = np.lexsort((cand, dist[cand], pj))
-        pj_o = pj[order]
-        first = np.ones(order.size, dtype=bool)
-        first[1:] = pj_o[1:] != pj_o[:-1]
-        win = cand[order[first]]
+        if not np.any(pj[1:] < pj[:-1]):
+            # ts sorted: claimants of one faster sample are neighbours; resolve only those
+            same = pj[1:] == pj[:-1]
+            if same.any():
+                inrun = np.zeros(cand.size, dtype=bool)
+                inrun[1:] |= same
+                inrun[:-1] |= same
+                sub = np.flatnonzero(inrun)
+                cs, ps = cand[sub], pj[sub]
+                order = np.lexsort((cs, dist[cs], ps))
+                pj_o = ps[order]
+                first = np.ones(order.size, dtype=bool)
+                first[1:] = pj_o[1:] != pj_o[:-1]
+                keep = ~inrun
+                keep[sub[order[first]]] = True
+                win = cand[keep]
+            else:
+                win = cand
+        else:
+            order = np.lexsort((cand, dist[cand], pj))
+            pj_o = pj[order]
+            first = np.ones(order.size, dtype=bool)
+            first[1:] = pj_o[1:] != pj_o[:-1]
+            win = cand[order[first]]
         out[win] = pick[win]
     return out, dist
 
@@ -275,22 +400,62 @@ def _segments(tp, max_gap, gap_lists):
     return [(int(edges[i]), int(edges[i + 1])) for i in range(edges.size - 1)]
 
 
-def _rate(t, h):
+def _rate(t, h, u=None):
     """Heading rate (deg/s) at each sample: centred difference of the unwrapped heading."""
     if t.size < 2:
         return np.zeros(t.size)
-    return np.gradient(unwrap_deg(h), t)
+    return _gradient(_unwrap360(h) if u is None else u, t)
+
+
+_BLOCK = 1 << 18
+
+
+def _gradient(f, x):
+    """``np.gradient(f, x)`` for 1-d float arrays (edge_order 1), same formulas and bits,
+    evaluated in blocks so that its temporaries stay small."""
+    f = np.asarray(f)
+    x = np.asarray(x)
+    n = f.size
+    if f.ndim != 1 or x.ndim != 1 or x.size != n or n < 2 or f.dtype != np.float64 or x.dtype != np.float64:
+        return np.gradient(f, x)
+    d0 = x[1] - x[0]
+    uniform = True
+    for a in range(0, n - 1, _BLOCK):
+        b = min(a + _BLOCK + 1, n)
+        if not bool((np.diff(x[a:b]) == d0).all()):
+            uniform = False
+            break
+    out = np.empty(n)
+    if uniform:
+        for a in range(1, n - 1, _BLOCK):
+            b = min(a + _BLOCK, n - 1)
+            out[a:b] = (f[a + 1:b + 1] - f[a - 1:b - 1]) / (2. * d0)
+        out[0] = (f[1] - f[0]) / d0
+        out[-1] = (f[-1] - f[-2]) / d0
+        return out
+    for a in range(1, n - 1, _BLOCK):
+        b = min(a + _BLOCK, n - 1)
+        dx1 = x[a:b] - x[a - 1:b - 1]
+        dx2 = x[a + 1:b + 1] - x[a:b]
+        ca = -(dx2) / (dx1 * (dx1 + dx2))
+        cb = (dx2 - dx1) / (dx1 * dx2)
+        cc = dx1 / (dx2 * (dx1 + dx2))
+        out[a:b] = ca * f[a - 1:b - 1] + cb * f[a:b] + cc * f[a + 1:b + 1]
+    out[0] = (f[1] - f[0]) / (x[1] - x[0])
+    out[-1] = (f[-1] - f[-2]) / (x[-1] - x[-2])
+    return out
 
 
 # --------------------------------------------------------------------------- offset
 
 
-def _grid_series(t, h, grid):
-    return np.interp(grid, t, unwrap_deg(h))
+def _grid_series(t, h, grid, u=None):
+    return np.interp(grid, t, _unwrap360(h) if u is None else u)
 
 
-def _offset_core(tt, ht, tr, hr, max_offset_s, blocks=8):
-    p_t, p_r = _median_period(tt), _median_period(tr)
+def _offset_core(tt, ht, tr, hr, max_offset_s, blocks=8, prep=None):
+    prep = _Prep() if prep is None else prep
+    p_t, p_r = prep.period(tt), prep.period(tr)
     g = max(p_t, p_r)
     lo, hi = max(tt[0], tr[0]), min(tt[-1], tr[-1])
     if not (g > 0) or hi - lo < 8 * g:
@@ -300,14 +465,15 @@ def _offset_core(tt, ht, tr, hr, max_offset_s, blocks=8):
         g = (hi - lo) / (1 << 18)
         n = 1 << 18
     grid = lo + g * np.arange(n)
-    ut = _grid_series(tt, ht, grid)
-    ur = _grid_series(tr, hr, grid)
+    ut_full = _unwrap360(ht)  # tested: needed only here (not cached)
+    ut = _grid_series(tt, ht, grid, ut_full)
+    ur = _grid_series(tr, hr, grid, prep.unwrap(hr))
     rt = np.diff(ut) / g
     rr = np.diff(ur) / g
     # cells inside gaps carry no rate information
     mask = np.ones(n - 1, dtype=bool)
     for t in (tt, tr):
-        gs, ge, _ = _gap_intervals(t, 3.0 * max(p_t, p_r))
+        gs, ge, _ = prep.gaps(t, 3.0 * max(p_t, p_r))
         mid = grid[:-1] + g / 2
         mask &= ~_inside(mid, gs - g, ge + g)
     rt = np.where(mask, rt - rt[mask].mean(), 0.0)
@@ -334,8 +500,7 @@ def _offset_core(tt, ht, tr, hr, max_offset_s, blocks=8):
     m = max(1, int(round(0.5 / g)))
     rc = np.full(n, np.nan)
     rc[m:-m] = (ur[2 * m:] - ur[:-2 * m]) / (2 * m * g)
-    ut_full = unwrap_deg(ht)
-    gap_t = _gap_intervals(tt, 3.0 * max(p_t, p_r))
+    gap_t = prep.gaps(tt, 3.0 * max(p_t, p_r))
     base_ok = np.concatenate([mask, [False]]) & np.isfinite(rc)
 
     def setup(dd):
@@ -348,10 +513,10 @@ def _offset_core(tt, ht, tr, hr, max_offset_s, blocks=8):
         r = rc[sel]
         x = xg[sel]
         r0 = r - r.mean()
-        v = np.dot(r0, r0)
+        v = _dot(r0, r0)
         if v <= 0:
             return np.nan
-        return -np.dot(r0, x - x.mean()) / v
+        return -_dot(r0, x - x.mean()) / v
 
     d = d0
     for _ in range(4):
@@ -409,7 +574,7 @@ def _resolve_table(correction):
 
 
 def _pair_core(ts, hs, tf, hf, *, slow_is_tested, tol, max_gap, interpolate, lo, hi,
-               taken_f=None):
+               taken_f=None, prep=None):
     """Pair slower samples (ts, hs) with faster ones (tf, hf).
 
     Returns dict with: sel (indices of paired slow samples), jf (faster index: nearest, or left
@@ -421,7 +586,7 @@ def _pair_core(ts, hs, tf, hf, *, slow_is_tested, tol, max_gap, interpolate, lo,
     status = np.full(ns, 3, dtype=np.int8)
     outside = (ts < lo) | (ts > hi)
     status[outside] = 1
-    gs_f, ge_f, _ = _gap_intervals(tf, max_gap)
+    gs_f, ge_f, _ = _gap_intervals(tf, max_gap) if prep is None else prep.gaps(tf, max_gap)
     used_f = np.zeros(nf, dtype=bool)
     if interpolate:
         j, f, spans = _bracket(ts, tf, max_gap)
@@ -439,29 +604,40 @@ def _pair_core(ts, hs, tf, hf, *, slow_is_tested, tol, max_gap, interpolate, lo,
         hs_sel = hs[sel]
         tp_slow = ts[sel]
         jf = jj
+        tf_j = None
     else:
         j, dist = _nearest(ts, tf, tol, taken_f)
+        del dist
         ok = (j >= 0) & ~outside
         sel = np.flatnonzero(ok)
+        if sel.size and ns < (1 << 31) - 1:
+            sel = sel.astype(np.int32)
         jf = j[sel]
+        del j
         hv = hf[jf]
         used_f[jf] = True
         wf = None
         ff_out = None
-        dt_sf = ts[sel] - tf[jf]  # slow - fast
-        dt = dt_sf if slow_is_tested else -dt_sf
+        tf_j = tf[jf]
+        if slow_is_tested:
+            tp_slow = ts[sel]
+            dt = np.subtract(tp_slow, tf_j)  # slow - fast
+        else:
+            tp_slow = None
+            dt = np.subtract(ts[sel], tf_j)  # slow - fast
+            np.negative(dt, out=dt)
         status[_inside(ts, gs_f, ge_f) & ~outside & ~ok] = 2
         hs_sel = hs[sel]
-        tp_slow = ts[sel]
     status[sel] = 0
     if slow_is_tested:
-        x = wrap180(hs_sel - hv)
+        x = _wrap180_owned(np.subtract(hs_sel, hv))
         h_ref = hv
         tp = tp_slow
     else:
-        x = wrap180(hv - hs_sel)
+        x = _wrap180_owned(np.subtract(hv, hs_sel))
+        del hv
         h_ref = hs_sel
-        tp = tp_slow if interpolate else tf[jf]
+        tp = tp_slow if interpolate else tf_j
     return dict(sel=sel, jf=jf, x=np.asarray(x, dtype=float), tp=tp, h_ref=np.asarray(h_ref, dtype=float),
                 dt=dt, wfactor=wf, ff=ff_out, used_f=used_f, status_s=status, gaps_f=(gs_f, ge_f))
 
@@ -515,8 +691,9 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
                           tested.rejected, tested.first_bad, tested.skipped, tested.address, tested.time_basis)
     # clock offset
     est, est_sd = None, None
+    prep = _Prep()
     try:
-        est, est_sd = _offset_core(tested.t, ht, reference.t, reference.heading, max_offset_s)
+        est, est_sd = _offset_core(tested.t, ht, reference.t, reference.heading, max_offset_s, prep=prep)
         est_sd = est_sd if math.isfinite(est_sd) else None
     except ValueError:
         est, est_sd = None, None
@@ -531,9 +708,9 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
             raise ValueError(f"offset must be 'none', 'auto' or seconds, got {offset!r}")
     else:
         applied = float(offset)
-    tt = tested.t - applied
+    tt = tested.t if applied == 0.0 else tested.t - applied  # t - 0.0 == t, bit for bit
     tr = reference.t
-    p_t, p_r = _median_period(tt), _median_period(tr)
+    p_t, p_r = prep.period(tt), prep.period(tr)
     slow_is_tested = p_t > p_r
     p_fast, p_slow = (p_r, p_t) if slow_is_tested else (p_t, p_r)
     tol = DEFAULT_TOL_FRACTION * p_fast if tolerance_s is None else float(tolerance_s)
@@ -551,12 +728,12 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
     else:
         ts, hs, tf, hf = tr, reference.heading, tt, ht
     r = _pair_core(ts, hs, tf, hf, slow_is_tested=slow_is_tested, tol=tol, max_gap=max_gap,
-                   interpolate=interpolate, lo=lo, hi=hi)
+                   interpolate=interpolate, lo=lo, hi=hi, prep=prep)
     if r["sel"].size == 0:
         raise InputError(f"{tested.path} vs {reference.path}",
                          f"no sample pairs within tolerance {tol:.4g} s (median periods: tested {p_t:.4g} s, reference {p_r:.4g} s)")
     # accounting for the faster channel
-    gs_s, ge_s, _ = _gap_intervals(ts, max_gap)
+    gs_s, ge_s, _ = prep.gaps(ts, max_gap)
     st_f = np.full(tf.size, 3, dtype=np.int8)
     st_f[(tf < lo) | (tf > hi)] = 1
     st_f[(st_f == 3) & _inside(tf, gs_s, ge_s)] = 2
@@ -576,7 +753,7 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
     # gaps report (within the overlap)
     gaps = []
     for name, t, p in (("tested", tt, p_t), ("reference", tr, p_r)):
-        gs, ge, _ = _gap_intervals(t, max_gap)
+        gs, ge, _ = prep.gaps(t, max_gap)
         for a, b in zip(gs, ge):
             if b < lo or a > hi:
                 continue
@@ -587,12 +764,14 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
     segs = _segments(r["tp"] if not slow_is_tested else r["tp"], max_gap,
                      [(gs_s, ge_s), r["gaps_f"]])
     # heading rate of the reference at each pair
-    rate_r = _rate(tr, reference.heading)
+    rate_r = _rate(tr, reference.heading, prep.unwrap(reference.heading))
+    prep = None
     if slow_is_tested:
         ridx = r["jf"]
     else:
         ridx = r["sel"]
     rate = rate_r[ridx]
+    del rate_r
     wf = r["wfactor"]
     factor = float(np.mean(wf)) if wf is not None else None
     dt = r["dt"]
@@ -603,7 +782,7 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
         s = rate * e
         sync = float(np.var(s, ddof=1) if s.size > 1 else 0.0) + float(np.mean(rate ** 2)) * (est_sd or 0.0) ** 2
     return Alignment(
-        t=tp + 0.0, x=r["x"], heading=r["h_ref"], segments=segs, gaps=gaps,
+        t=np.add(tp, 0.0, out=tp), x=r["x"], heading=r["h_ref"], segments=segs, gaps=gaps,
         method="interp" if interpolate else "nearest", tolerance_s=float(tol),
         interpolation_variance_factor=factor, time_offset_s=est, time_offset_sd_s=est_sd,
         offset_applied_s=applied, sync_variance=sync, rejected=rejected, used=used,

@@ -11,6 +11,13 @@ per-line Python loop on the hot path. NMEA files are processed in byte chunks so
 stays bounded by the chunk size plus the output arrays; :func:`iter_heading_chunks` exposes
 the chunks for the streaming path in :mod:`headcheck.align`.
 
+Fast paths (same results as the general scans, which handle every line they do not take):
+lines of equal length that match the layout of one of them (digits where it has digits, the
+same bytes elsewhere) are parsed at fixed columns -- NMEA heading sentences with a valid
+checksum and heading, and numeric CSV files (``-?d+(.d+)?`` fields of at most 15 digits,
+whose correctly rounded values equal polars'). Anything else (another width, a bad
+checksum, a blank line, quotes, ...) goes to the general scan of that line or file.
+
 Rejection reasons
 -----------------
 ``bad_checksum``, ``missing_checksum`` (NMEA without ``*hh`` unless
@@ -40,6 +47,8 @@ from .errors import InputError
 FIRST_BAD = 5
 #: Bytes per NMEA chunk.
 CHUNK_BYTES = 16 << 20
+#: A chunk is parsed in pieces of about this many bytes (per-piece temporaries stay in cache).
+_PIECE_BYTES = 4 << 20
 #: Fraction of samples that time-order repair may drop before the file is refused.
 MAX_REPAIR_FRACTION = 0.01
 
@@ -135,6 +144,24 @@ class DifferenceLog:
 
     def __repr__(self) -> str:
         return f"DifferenceLog({os.path.basename(self.path)!r}, n={self.x.size}, lines={self.lines})"
+
+
+def _wrap360(h, inplace=False):
+    """wrap360 of a float64 array; values already in [0, 360) only lose a negative zero."""
+    h = np.asarray(h, dtype=np.float64)
+    if h.size and h.min() >= 0.0 and h.max() < 360.0:
+        # remainder(x, 360) == x here, and -0.0 becomes 0.0 as with remainder
+        return np.add(h, 0.0, out=h) if inplace else h + 0.0
+    return wrap360(h)
+
+
+def _pop_concat(parts: list, dtype):
+    """Concatenate and empty a list of arrays (frees the parts as soon as possible)."""
+    if not parts:
+        return np.zeros(0, dtype=dtype)
+    out = parts[0] if len(parts) == 1 else np.concatenate(parts)
+    parts.clear()
+    return out
 
 
 def _nan_none(v):
@@ -429,12 +456,406 @@ def _key_kind(key: str) -> str | None:
 
 def _nmea_chunk(buf: np.ndarray, line0: int, allow_missing_checksum: bool, accs: dict,
                 bad: _Tally, skipped: dict, only_key: str | None = None, pre_ln: list | None = None) -> int:
-    """Process one chunk of complete lines; update accumulators. Returns the number of lines."""
-    starts, ends = _line_bounds(buf)
-    nlines = starts.size
+    """Process one chunk of complete lines; update accumulators. Returns the number of lines.
+
+    Lines that fit a fixed layout (see :func:`_nmea_fast`) are parsed at fixed columns; the
+    others go through the general scan (:func:`_nmea_general`). Per key, the samples of both
+    are merged back into line order, so the result is that of the general scan alone.
+    """
+    if buf.size == 0:
+        return 0
+    if buf.size > 2 * _PIECE_BYTES:
+        # pieces at line ends, in order: per-line results, merged in line order, are the same
+        total = 0
+        pos = 0
+        while pos < buf.size:
+            end = buf.size
+            probe = pos + _PIECE_BYTES
+            while probe < buf.size:
+                nl = np.flatnonzero(buf[probe:probe + (1 << 16)] == 10)
+                if nl.size:
+                    end = probe + int(nl[0]) + 1
+                    break
+                probe += 1 << 16
+            if buf.size - end < _PIECE_BYTES // 2:
+                end = buf.size  # no small last piece
+            total += _nmea_piece(buf[pos:end], line0 + total, allow_missing_checksum, accs, bad, skipped,
+                                 only_key, pre_ln)
+            pos = end
+        return total
+    return _nmea_piece(buf, line0, allow_missing_checksum, accs, bad, skipped, only_key, pre_ln)
+
+
+def _nmea_piece(buf, line0, allow_missing_checksum, accs, bad, skipped, only_key, pre_ln) -> int:
+    """:func:`_nmea_chunk` on one piece of complete lines."""
+    if buf.size == 0:
+        return 0
+    local: dict[str, _KeyAcc] = {}
+    starts, ends, nlines, rest = _nmea_fast(buf, line0, allow_missing_checksum, local, only_key)
     if nlines == 0:
         return 0
-    lineno = line0 + 1 + np.arange(nlines, dtype=np.int64)
+    if rest is None or rest.size:
+        if rest is None:
+            sub, s2, e2, ln2 = buf, starts, ends, line0 + 1 + np.arange(nlines, dtype=np.int64)
+        elif rest.size * 2 < nlines:
+            sub, s2, e2 = _compact_lines(buf, starts[rest], ends[rest])
+            ln2 = line0 + 1 + rest.astype(np.int64)
+        else:
+            sub, s2, e2, ln2 = buf, starts[rest], ends[rest], line0 + 1 + rest.astype(np.int64)
+        _nmea_general(sub, s2, e2, ln2, allow_missing_checksum, local, bad, skipped, only_key, pre_ln)
+    for key, la in local.items():
+        acc = accs.get(key)
+        if acc is None:
+            acc = accs[key] = _KeyAcc(la.kind)
+        acc.lines += la.lines
+        acc.n_iso += la.n_iso
+        acc.n_stamped += la.n_stamped
+        acc.all_ln.extend(la.all_ln)
+        acc.tally.merge(la.tally)
+        if len(la.ln) == 1:
+            acc.t.append(la.t[0])
+            acc.h.append(la.h[0])
+            acc.ln.append(la.ln[0])
+        elif la.ln:
+            ln = _ln_concat(la.ln)
+            order = np.argsort(ln, kind="stable")
+            acc.t.append(np.concatenate(la.t)[order])
+            acc.h.append(np.concatenate(la.h)[order])
+            acc.ln.append(ln[order])
+    return nlines
+
+
+_HEXCH = b"0123456789ABCDEFabcdef"
+_DIGITS = b"0123456789"
+#: Smallest group of equal-length lines worth a fixed-layout pass.
+_FAST_MIN = 64
+
+
+@dataclass
+class _Template:
+    """Fixed layout of a heading line, taken from one line of a group of equal-length lines.
+
+    Columns listed in ``stamp_cols``/``field_cols`` hold digits (any digit accepted); every
+    other column except the two checksum hex digits must equal the template byte. For such a
+    line the general scan finds the same '$', '*', commas, key and fields, so its result is
+    the decimal value of those digits (the checksum and the heading range are checked here).
+    """
+
+    key: str
+    kind: str
+    period: int  # row length in the matrix
+    tmpl: np.ndarray  # uint8 expected byte (0x30 at digit columns)
+    lim: np.ndarray  # uint8: byte ^ tmpl must be < lim (1 literal, 10 digit, 255 free)
+    stamp: str  # "none" | "dec" | "iso"
+    stamp_len: int
+    stamp_cols: list
+    stamp_nfrac: int
+    field_cols: list
+    field_nfrac: int
+    hex_cols: tuple
+    cs_const: int
+    body_var_cols: list
+
+
+def _dec_layout(b: bytes, width: int):
+    """Digit columns and number of fraction digits of a plain unsigned decimal, else None."""
+    if not b or len(b) > width or b.count(b".") > 1:
+        return None
+    if any(c not in _DIGITS and c != 46 for c in b):
+        return None
+    cols = [i for i, c in enumerate(b) if c != 46]
+    if not cols or len(cols) > 18:
+        return None
+    dot = b.find(b".")
+    nfrac = 0 if dot < 0 else len(b) - dot - 1
+    return cols, nfrac
+
+
+def _make_template(line: bytes, period: int, allow_missing_checksum: bool, only_key):
+    """Template from one raw line (without its newline), or None if it does not fit."""
+    cr = line.endswith(b"\r")
+    bl = line[:-1] if cr else line
+    Lc = len(bl)
+    if Lc < 8 or bl[0] in b" \t\r" or bl[-1] in b" \t\r":
+        return None
+    p0 = bl.find(b"$")
+    star = Lc - 3
+    if p0 < 0 or bl.rfind(b"*") != star or star <= p0 or bl[Lc - 2] not in _HEXCH or bl[Lc - 1] not in _HEXCH:
+        return None
+    prefix = bl[:p0]
+    stamp_b = prefix.strip(b" \t,;")
+    if stamp_b:
+        if not prefix.startswith(stamp_b):
+            return None
+    elif p0 != 0:
+        return None
+    body = bl[p0 + 1: star]
+    fields = body.split(b",")
+    addr = fields[0]
+    if not addr or len(addr) > 8 or any(not (65 <= c <= 90 or 48 <= c <= 57) for c in addr):
+        return None
+    key = addr.decode("ascii")
+    if addr == b"PSXN":
+        if len(fields) < 2:
+            return None
+        key = (addr + fields[1][:4]).decode("ascii", errors="replace")
+    kind = _key_kind(key)
+    if kind is None or (only_key is not None and key != only_key):
+        return None
+    fidx = HEADING_TYPES[kind]
+    if len(fields) <= fidx:
+        return None
+    if kind == "THS" and (len(fields) < 3 or fields[2] != b"A"):
+        return None
+    fl = _dec_layout(fields[fidx], 16)
+    if fl is None:
+        return None
+    f0 = p0 + 1 + sum(len(f) + 1 for f in fields[:fidx])
+    tm = np.frombuffer(line + b"\n" * (period - len(line)), dtype=np.uint8).copy()
+    lim = np.ones(period, dtype=np.uint8)
+    stamp = "none"
+    scols, snf = [], 0
+    if stamp_b:
+        sl = _dec_layout(stamp_b, 24)
+        if sl is not None:
+            stamp = "dec"
+            scols, snf = sl
+        elif len(stamp_b) >= 19 and stamp_b[4:5] == b"-" and stamp_b[13:14] == b":":
+            ok = parse_iso(np.frombuffer(stamp_b, dtype=np.uint8), np.array([0]), np.array([len(stamp_b)]))[1][0]
+            if not ok:
+                return None
+            stamp = "iso"
+            scols = [i for i, c in enumerate(stamp_b) if c in _DIGITS]
+        else:
+            return None
+    fcols = [f0 + c for c in fl[0]]
+    for c in scols + fcols:
+        tm[c] = 48
+        lim[c] = 10
+    hex_cols = (Lc - 2, Lc - 1)
+    for c in hex_cols:
+        lim[c] = 255
+    cs = 0
+    fset = set(fcols)
+    for c in range(p0 + 1, star):
+        if c not in fset:
+            cs ^= bl[c]
+    return _Template(key=key, kind=kind, period=period, tmpl=tm, lim=lim, stamp=stamp,
+                     stamp_len=len(stamp_b), stamp_cols=scols, stamp_nfrac=snf, field_cols=fcols,
+                     field_nfrac=fl[1], hex_cols=hex_cols, cs_const=cs, body_var_cols=fcols)
+
+
+def _digits_value(M, cols):
+    """Integer value of the digits at columns ``cols`` of each row of M (validated digits)."""
+    val = None
+    for k in range(0, len(cols), 8):
+        part_cols = cols[k:k + 8]
+        acc = M[:, part_cols[0]].astype(np.int32)
+        for c in part_cols[1:]:
+            acc *= 10
+            acc += M[:, c]
+        acc -= 48 * int("1" * len(part_cols))
+        if val is None:
+            val = acc.astype(np.int64)
+        else:
+            val *= 10 ** len(part_cols)
+            val += acc
+    return val
+
+
+def _iso_fixed(M, tp: _Template):
+    """parse_iso on the stamp columns of M (rows of one template)."""
+    n = M.shape[0]
+    flat = np.ascontiguousarray(M[:, :tp.stamp_len]).reshape(-1)
+    s = np.arange(n, dtype=np.int64) * tp.stamp_len
+    return parse_iso(flat, s, s + tp.stamp_len)
+
+
+def _rows_match(M, tmpl, lim, scratch=None):
+    """Rows of M where ``byte ^ tmpl < lim`` in every column (1: literal, 10: digit, 255: any).
+
+    ``scratch`` (a dict) keeps the tiled template and work buffers between calls."""
+    n, P = M.shape
+    ok = np.ones(n, dtype=bool)
+    if M.flags.c_contiguous:
+        flat = M.reshape(-1)
+        R = max(1, (1 << 20) // P)
+        m = min(R, n)
+        sc = scratch if scratch is not None else {}
+        if sc.get("m", 0) < m:
+            sc.update(m=m, tf=np.tile(tmpl, m), lf=np.tile(lim, m), Y=np.empty(m * P, dtype=np.uint8),
+                      B=np.empty(m * P, dtype=bool))
+        tf, lf, Y, B = sc["tf"], sc["lf"], sc["Y"], sc["B"]
+        for r0 in range(0, n, R):
+            seg = flat[r0 * P: (r0 + R) * P]
+            k = seg.size
+            np.bitwise_xor(seg, tf[:k], out=Y[:k])
+            np.greater_equal(Y[:k], lf[:k], out=B[:k])
+            badpos = np.flatnonzero(B[:k])
+            if badpos.size:
+                ok[r0 + badpos // P] = False
+    else:
+        for c in range(P):
+            if lim[c] == 255:
+                continue
+            ok &= (M[:, c] ^ tmpl[c]) < lim[c]
+    return ok
+
+
+def _fast_rows(M, tp: _Template):
+    """(ok, t, h) for the rows of M under template tp; ok rows are valid samples."""
+    n, P = M.shape
+    ok = _rows_match(M, tp.tmpl, tp.lim)
+    h1 = _HEX[M[:, tp.hex_cols[0]]]
+    h2 = _HEX[M[:, tp.hex_cols[1]]]
+    x = np.full(n, tp.cs_const, dtype=np.uint8)
+    for c in tp.body_var_cols:
+        x ^= M[:, c]
+    ok &= (h1 >= 0) & (h2 >= 0) & ((h1 * 16 + h2) == x)
+    hm = _digits_value(M, tp.field_cols)
+    h = hm.astype(np.float64) / _POW10[tp.field_nfrac]
+    ok &= (h >= 0.0) & (h <= 360.0)
+    if tp.stamp == "dec":
+        t = _digits_value(M, tp.stamp_cols).astype(np.float64) / _POW10[tp.stamp_nfrac]
+    elif tp.stamp == "iso":
+        t, tok = _iso_fixed(M, tp)
+        ok &= tok
+    else:
+        t = np.full(n, np.nan)
+    return ok, t, h
+
+
+def _fast_group(M, L, period, allow_missing_checksum, only_key):
+    """Template from one of the first rows of M and the fixed-column parse: (tp, ok, t, h)."""
+    tp = None
+    for r in range(min(3, M.shape[0])):
+        tp = _make_template(M[r, :L].tobytes(), period, allow_missing_checksum, only_key)
+        if tp is not None:
+            break
+    if tp is None:
+        return None
+    ok, t, h = _fast_rows(M, tp)
+    return tp, ok, t, h
+
+
+def _commit_fast(local, tp, ok, t, h, idx, line0, handled):
+    rows = np.flatnonzero(ok)
+    if rows.size == 0:
+        return False
+    li = rows if idx is None else idx[rows]
+    handled[li] = True
+    if li[-1] - li[0] + 1 == li.size:
+        ln = _LineRange(line0 + 1 + int(li[0]), li.size)
+    else:
+        ln = line0 + 1 + li.astype(np.int64)
+    la = local.get(tp.key)
+    if la is None:
+        la = local[tp.key] = _KeyAcc(tp.kind)
+    la.lines += rows.size
+    la.all_ln.append(ln)
+    la.t.append(t[rows] if rows.size < t.size else t)
+    la.h.append(h[rows] if rows.size < h.size else h)
+    la.ln.append(ln)
+    if tp.stamp != "none":
+        la.n_stamped += rows.size
+        if tp.stamp == "iso":
+            la.n_iso += rows.size
+    return True
+
+
+def _nmea_fast(buf, line0, allow_missing_checksum, local, only_key):
+    """Fixed-layout pass over a chunk: returns (starts, ends, nlines, rest).
+
+    ``rest`` holds the indices of the lines left to the general scan (None: all of them).
+    Accepted samples go into ``local`` (per key, one array per group).
+    """
+    first_nl = int(np.argmax(buf[: 1 << 16] == 10)) if buf.size else -1
+    P = first_nl + 1
+    n_exp = buf.size // P if P > 1 else 0
+    if P > 8 and buf[first_nl] == 10 and n_exp * P == buf.size and n_exp >= _FAST_MIN \
+            and bool(np.all(buf[P - 1::P] == 10)):
+        # rows of equal length: one template over the whole piece. Rows that match it have
+        # their only newline at the end, so when all match, no line hides inside a row;
+        # otherwise the newlines are counted before the rows are taken as the lines.
+        res = _fast_group(buf.reshape(n_exp, P), P - 1, P, allow_missing_checksum, only_key)
+        if (res is not None and bool(res[1].all())) or int(np.count_nonzero(buf == 10)) == n_exp:
+            starts = np.arange(n_exp, dtype=np.int64) * P
+            ends = starts + (P - 1)
+            handled = np.zeros(n_exp, dtype=bool)
+            if res is None or not _commit_fast(local, *res, None, line0, handled):
+                return starts, ends, n_exp, None
+            return starts, ends, n_exp, np.flatnonzero(~handled)
+        del res
+    starts, ends = _line_bounds(buf)
+    nlines = starts.size
+    if nlines < _FAST_MIN:
+        return starts, ends, nlines, None
+    Lr = ends - starts
+    cnt = np.bincount(np.minimum(Lr, 512))
+    cnt[512:] = 0
+    order = np.argsort(cnt)[::-1][:4]
+    groups = [int(L) for L in order if cnt[L] >= max(_FAST_MIN, nlines // 20) and L >= 8]
+    if not groups:
+        return starts, ends, nlines, None
+    from numpy.lib.stride_tricks import as_strided
+
+    handled = np.zeros(nlines, dtype=bool)
+    any_done = False
+    for L in groups:
+        idx = np.flatnonzero(Lr == L)
+        V = as_strided(buf, shape=(buf.size - L + 1, L), strides=(1, 1))
+        res = _fast_group(V[starts[idx]], L, L, allow_missing_checksum, only_key)
+        if res is not None:
+            any_done |= _commit_fast(local, *res, idx, line0, handled)
+        del res
+    if not any_done:
+        return starts, ends, nlines, None
+    return starts, ends, nlines, np.flatnonzero(~handled)
+
+
+class _LineRange:
+    """Line numbers start, start+1, ..., start+n-1 without an array (fast-path groups)."""
+
+    __slots__ = ("start", "n")
+
+    def __init__(self, start: int, n: int):
+        self.start, self.n = int(start), int(n)
+
+    @property
+    def size(self):
+        return self.n
+
+    def __array__(self, dtype=None, copy=None):
+        return np.arange(self.start, self.start + self.n, dtype=dtype or np.int64)
+
+
+def _ln_array(part) -> np.ndarray:
+    return np.asarray(part, dtype=np.int64)
+
+
+def _ln_concat(parts) -> np.ndarray:
+    if not parts:
+        return np.zeros(0, dtype=np.int64)
+    return np.concatenate([_ln_array(p) for p in parts])
+
+
+def _compact_lines(buf, s, e):
+    """Copy lines [s, e) into a new buffer, each followed by a newline: (buf, starts, ends)."""
+    L = (e - s).astype(np.int64)
+    ns = np.zeros(L.size, dtype=np.int64)
+    np.cumsum(L[:-1] + 1, out=ns[1:])
+    out = np.full(int(L.sum() + L.size), 10, dtype=np.uint8)
+    nb = int(L.sum())
+    if nb:
+        lid = np.repeat(np.arange(L.size, dtype=np.int64), L)
+        k = np.arange(nb, dtype=np.int64) - np.repeat(np.cumsum(L) - L, L)
+        out[ns[lid] + k] = buf[s[lid] + k]
+    return out, ns, ns + L
+
+
+def _nmea_general(buf, starts, ends, lineno, allow_missing_checksum, accs, bad, skipped, only_key, pre_ln):
+    """The general scan over the given lines (raw bounds; line numbers ``lineno``)."""
+    nlines = starts.size
     starts, ends = _strip(buf, starts, ends)
     blank = ends <= starts
     if blank.any():
@@ -599,26 +1020,36 @@ def _nmea_chunk(buf: np.ndarray, line0: int, allow_missing_checksum: bool, accs:
     return nlines
 
 
-def _iter_file_chunks(path, chunk_bytes=CHUNK_BYTES) -> Iterator[tuple[np.ndarray, int]]:
-    """Yield (uint8 array of complete lines, number of lines before it)."""
+def _iter_file_chunks(path, chunk_bytes=CHUNK_BYTES, counted: list | None = None) -> Iterator[tuple[np.ndarray, int]]:
+    """Yield (uint8 array of complete lines, number of lines before it).
+
+    With ``counted`` (a list), the consumer appends the number of newlines of each chunk it
+    processed before asking for the next one, which saves a pass over the bytes."""
     lines_before = 0
     with open(path, "rb") as f:
         carry = b""
         while True:
-            block = f.read(chunk_bytes)
-            if not block:
+            # read behind the carried partial line in one buffer (no second copy of the block)
+            data = bytearray(len(carry) + chunk_bytes)
+            data[:len(carry)] = carry
+            got = f.readinto(memoryview(data)[len(carry):])
+            if not got:
                 if carry:
                     yield np.frombuffer(carry, dtype=np.uint8), lines_before
                 return
-            data = carry + block if carry else block
-            k = data.rfind(b"\n")
+            total = len(carry) + got
+            k = data.rfind(b"\n", 0, total)
             if k < 0:
-                carry = data
+                carry = bytes(data[:total])
                 continue
             arr = np.frombuffer(data, dtype=np.uint8, count=k + 1)
             yield arr, lines_before
-            lines_before += int(np.count_nonzero(arr == 10))
-            carry = data[k + 1:]
+            if counted:
+                lines_before += counted.pop()
+            else:
+                lines_before += int(np.count_nonzero(arr == 10))
+            carry = bytes(data[k + 1:total])
+            del arr, data
 
 
 def _choose_key(accs: dict, sentence: str | None, path, bad: "_Tally | None" = None) -> str:
@@ -646,6 +1077,8 @@ def _order_repair(t: np.ndarray, ln: np.ndarray, tally: _Tally, prev_max: float 
     """Drop duplicate and backward stamps (relative to the running maximum); return keep mask."""
     if t.size == 0:
         return np.ones(0, dtype=bool), prev_max
+    if t[0] > prev_max and (t.size == 1 or bool(np.all(t[1:] > t[:-1]))):
+        return np.ones(t.size, dtype=bool), float(t[-1])  # strictly increasing: nothing to drop
     m = np.maximum.accumulate(np.concatenate([[prev_max], t]))
     pm = m[:-1]
     dup = t == pm
@@ -706,8 +1139,11 @@ def read_nmea(path, *, sentence=None, allow_missing_checksum=False, start_time=N
     skipped: dict[str, int] = {}
     lines = 0
     pre_ln: list = []
-    for buf, before in _iter_file_chunks(path, chunk_bytes):
-        lines += _nmea_chunk(buf, before, allow_missing_checksum, accs, bad, skipped, pre_ln=pre_ln)
+    counted: list = []
+    for buf, before in _iter_file_chunks(path, chunk_bytes, counted):
+        k = _nmea_chunk(buf, before, allow_missing_checksum, accs, bad, skipped, pre_ln=pre_ln)
+        lines += k
+        counted.append(k)
     if lines == 0:
         raise InputError(path, "empty file")
     key = _choose_key(accs, sentence, path, bad)
@@ -719,18 +1155,29 @@ def read_nmea(path, *, sentence=None, allow_missing_checksum=False, start_time=N
     tally = _Tally()
     tally.merge(bad)
     tally.merge(acc.tally)
-    t = np.concatenate(acc.t) if acc.t else np.zeros(0)
-    h = np.concatenate(acc.h) if acc.h else np.zeros(0)
-    ln = np.concatenate(acc.ln) if acc.ln else np.zeros(0, dtype=np.int64)
-    t, h, ln, basis = _resolve_times(path, t, h, ln, acc, tally, start_time, rate)
-    keep, _ = _order_repair(t, ln, tally)
-    _check_repair(path, t.size, int((~keep).sum()), tally)
-    t, h = t[keep], h[keep]
+    if acc.n_stamped:
+        acc.all_ln.clear()  # only the rate-based times need the line numbers of the key
+    t = _pop_concat(acc.t, np.float64)
+    h = _pop_concat(acc.h, np.float64)
+    if acc.n_stamped and t.size and t[0] > -np.inf and bool(np.all(t[1:] > t[:-1])):
+        # stamped, none missing (NaN fails the test), strictly increasing: nothing to drop
+        acc.ln.clear()
+        basis = "iso" if acc.n_iso == acc.n_stamped else ("epoch" if acc.n_iso == 0 else "mixed")
+    else:
+        ln = _ln_concat(acc.ln)
+        acc.ln.clear()
+        t, h, ln, basis = _resolve_times(path, t, h, ln, acc, tally, start_time, rate)
+        keep, _ = _order_repair(t, ln, tally)
+        del ln
+        ndrop = t.size - int(np.count_nonzero(keep))
+        _check_repair(path, t.size, ndrop, tally)
+        if ndrop:
+            t, h = t[keep], h[keep]
     if t.size == 0:
         rej, _ = tally.result()
         raise InputError(path, f"no valid {key} sample (rejected: {rej or 'none'})")
     rej, first = tally.result()
-    return HeadingLog(path=path, t=t, heading=wrap360(h), format="nmea", source=acc.kind,
+    return HeadingLog(path=path, t=t, heading=_wrap360(h, inplace=True), format="nmea", source=acc.kind,
                       lines=lines, rejected=rej, first_bad=first, skipped=_clean_counts(skipped),
                       address=key, time_basis=basis)
 
@@ -756,7 +1203,7 @@ def _slot_index(ln, acc: _KeyAcc):
     parts = acc.all_ln + acc.pre_ln
     if not parts:
         return np.arange(ln.size, dtype=np.float64)
-    all_ln = np.unique(np.concatenate(parts))
+    all_ln = np.unique(_ln_concat(parts))
     return np.searchsorted(all_ln, ln).astype(np.float64)
 
 
@@ -889,16 +1336,23 @@ def _read_table(path, fmt, columns_wanted):
         if df.height == 0:
             raise InputError(path, "empty file")
         names = df.columns
-        return df, np.arange(1, df.height + 1), df.height, names, None
+        return df, _RowLines(1, df.height), df.height, names, None
     skip, sep, header, names = _csv_head(path)
     df = None
     if columns_wanted and header and all(c in names for c in columns_wanted) and len(set(names)) == len(names):
         # fast path: numeric columns parsed by polars directly; any problem -> string path
         try:
-            df = pl.read_csv(path, has_header=True, separator=sep, quote_char='"', skip_rows=skip,
-                             columns=list(columns_wanted), schema_overrides={c: pl.Float64 for c in columns_wanted},
-                             encoding="utf8")
-            if any(df[c].is_null().any() for c in columns_wanted):
+            df = _fixed_csv(path, sep, skip, names, list(columns_wanted))
+        except (OSError, ValueError, MemoryError):
+            df = None
+        try:
+            if df is None:
+                df = pl.read_csv(path, has_header=True, separator=sep, quote_char='"', skip_rows=skip,
+                                 columns=list(columns_wanted),
+                                 schema_overrides={c: pl.Float64 for c in columns_wanted}, encoding="utf8")
+            if isinstance(df, _NumFrame):
+                pass
+            elif any(df[c].is_null().any() for c in columns_wanted):
                 df = None  # nulls: let the string path say whether empty or malformed
         except Exception:  # noqa: BLE001 - any parse problem falls back to the careful path
             df = None
@@ -912,16 +1366,133 @@ def _read_table(path, fmt, columns_wanted):
     if df.width < len(names) and not header:
         names = df.columns
     first_data_line = skip + (2 if header else 1)
-    lineno = first_data_line + np.arange(df.height, dtype=np.int64)
+    lineno = _RowLines(first_data_line, df.height)
     if df.height == 0:
         raise InputError(path, "no data rows")
     return df, lineno, df.height, list(df.columns), sep
+
+
+class _RowLines:
+    """Line numbers first, first+1, ... of table rows, materialised only where indexed."""
+
+    def __init__(self, first: int, n: int):
+        self.first, self.n = int(first), int(n)
+
+    def __len__(self):
+        return self.n
+
+    def __array__(self, dtype=None, copy=None):
+        return np.arange(self.first, self.first + self.n, dtype=dtype or np.int64)
+
+    def __getitem__(self, mask):
+        return self.first + np.flatnonzero(mask).astype(np.int64)
+
+
+class _NumFrame:
+    """The two numeric columns of a fixed-layout CSV (what the polars fast path would give)."""
+
+    def __init__(self, cols: dict):
+        self.data = cols
+        self.columns = list(cols)
+        self.height = len(next(iter(cols.values())))
+        self.width = len(cols)
+
+
+def _dec_signed_layout(b: bytes):
+    """(digit columns, fraction digits, negative) of ``-?d+(.d+)?`` with <= 15 digits, else None."""
+    neg = b.startswith(b"-")
+    body = b[1:] if neg else b
+    ip, dot, fp = body.partition(b".")
+    if not ip or (dot and not fp) or not ip.isdigit() or (fp and not fp.isdigit()):
+        return None
+    if len(ip) + len(fp) > 15:
+        return None
+    off = 1 if neg else 0
+    cols = list(range(off, off + len(ip))) + list(range(off + len(ip) + 1, off + len(ip) + 1 + len(fp)))
+    return cols, len(fp), neg
+
+
+def _fixed_csv(path, sep, skip, names, columns):
+    """Numeric CSV with one fixed layout on every data line, parsed at fixed columns.
+
+    Returns a :class:`_NumFrame` with the values polars would parse (correctly rounded
+    decimals of at most 15 digits), or None when any line does not fit (then polars reads the
+    file as before). Only plain ASCII lines ``-?d+(.d+)?`` separated by ``sep`` qualify."""
+    size = os.path.getsize(path)
+    if size < (1 << 16) or len(sep) != 1:
+        return None
+    raw = np.fromfile(path, dtype=np.uint8)
+    pos = 0
+    for _ in range(skip + 1):
+        k = int(np.argmax(raw[pos:pos + (1 << 16)] == 10)) if pos < raw.size else -1
+        if k < 0 or pos + k >= raw.size or raw[pos + k] != 10:
+            return None
+        hdr_start, pos = pos, pos + k + 1
+    if raw[hdr_start:pos - 1].tobytes() != sep.join(names).encode():
+        return None
+    data = raw[pos:]
+    del raw
+    return _fixed_csv_rows(data, sep, names, columns)
+
+
+def _fixed_csv_rows(data, sep, names, columns):
+    """:func:`_fixed_csv` on a uint8 buffer of data lines (no header); None if any line does
+    not fit the layout of the first one."""
+    if data.size == 0 or len(sep) != 1:
+        return None
+    if data[-1] != 10:
+        data = np.append(data, np.uint8(10))
+    first_nl = int(np.argmax(data[: 1 << 16] == 10))
+    P = first_nl + 1
+    if data[first_nl] != 10 or P < 4 or data.size % P:
+        return None
+    n = data.size // P
+    if not np.all(data[P - 1::P] == 10):  # a newline elsewhere fails the row match below
+        return None
+    line = data[:P - 1].tobytes()
+    fields = line.split(sep.encode())
+    if len(fields) != len(names):
+        return None
+    tm = np.frombuffer(line + b"\n", dtype=np.uint8).copy()
+    lim = np.ones(P, dtype=np.uint8)
+    lay = {}
+    c0 = 0
+    for name, fb in zip(names, fields):
+        ly = _dec_signed_layout(fb)
+        if ly is None:
+            return None
+        cols = [c0 + c for c in ly[0]]
+        for c in cols:
+            tm[c] = 48
+            lim[c] = 10
+        lay[name] = (cols, ly[1], ly[2])
+        c0 += len(fb) + 1
+    M = data.reshape(n, P)
+    out = {c: np.empty(n) for c in columns}
+    B = 1 << 15  # rows per block: the column reads stay in cache
+    scratch: dict = {}
+    for r0 in range(0, n, B):
+        Mb = M[r0:r0 + B]
+        if not _rows_match(Mb, tm, lim, scratch).all():
+            return None
+        for c in columns:
+            cols, nf, neg = lay[c]
+            v = out[c][r0:r0 + Mb.shape[0]]
+            np.divide(_digits_value(Mb, cols), _POW10[nf], out=v)  # int64 -> float64, then /
+            if neg:
+                np.negative(v, out=v)
+    return _NumFrame(out)
 
 
 def _column_values(df, name, kind):
     """Typed values of a column: kind 'time' -> (t, ok, empty, basis); 'num' -> (v, empty, nan)."""
     import polars as pl
 
+    if isinstance(df, _NumFrame):  # the Float64, no-null branches below, on numpy columns
+        v = df.data[name]
+        if kind == "time":
+            return v, np.isfinite(v), np.zeros(v.size, dtype=bool), "seconds"
+        return v, np.zeros(v.size, dtype=bool), np.isnan(v)
     s = df.get_column(name)
     dt = s.dtype
     if kind == "time":
@@ -933,11 +1504,20 @@ def _column_values(df, name, kind):
             ns = s.dt.epoch("ns").to_numpy().astype(np.float64)
             ok = np.isfinite(ns)
             return ns / 1e9, ok, ~ok, "iso"
+        if dt == pl.Float64 and s.null_count() == 0:
+            v = s.to_numpy()
+            if not v.flags.writeable or v.dtype != np.float64:
+                v = v.astype(np.float64)  # a writable array, as below
+            ok = np.isfinite(v)
+            return v, ok, np.zeros(v.size, dtype=bool), "seconds"
         v = s.cast(pl.Float64, strict=False).to_numpy().astype(np.float64)
         ok = np.isfinite(v)
         return v, ok, s.is_null().to_numpy(), "seconds"
     if dt == pl.String:
         return _numeric(s)
+    if dt == pl.Float64 and s.null_count() == 0:
+        v = s.to_numpy()  # read-only view: the callers derive new arrays from it
+        return v, np.zeros(v.size, dtype=bool), np.isnan(v)
     v = s.cast(pl.Float64, strict=False).to_numpy().astype(np.float64)
     isnull = s.is_null().to_numpy()
     return v, isnull, np.isnan(v) & ~isnull
@@ -948,6 +1528,13 @@ def _table_rows(df, lineno, tname, hname, unit, tally):
     nrows = df.height
     h, empty, isnan = _column_values(df, hname, "num")
     h = to_deg(h, unit)
+    if tname is not None and not empty.any():
+        # common case first: every heading in range (so not empty, NaN or inf) and every time
+        # valid give reason 0 everywhere, as the general rules below would
+        if bool(np.all((h >= -180.0) & (h <= 360.0))):
+            t, tok, tempty, basis = _column_values(df, tname, "time")
+            if bool(tok.all()):
+                return t, h, np.ones(nrows, dtype=bool), basis
     reason = np.zeros(nrows, dtype=np.int8)
     reason[empty] = 2
     reason[(reason == 0) & isnan] = 3
@@ -1001,17 +1588,24 @@ def read_table_heading(path, *, format="csv", time_column=None, heading_column=N
         raise InputError(path, f"time and heading are the same column {hname!r}")
     tally = _Tally()
     t, h, keep, basis = _table_rows(df, lineno, tname, hname, unit, tally)
+    del df
     if t is None:
         t = _rate_times(path, np.arange(nrows, dtype=np.float64), start_time, rate)
-    t, h, ln = t[keep], h[keep], lineno[keep]
+    if bool(keep.all()):
+        ln = lineno
+    else:
+        t, h, ln = t[keep], h[keep], lineno[keep]
+    del keep
     k2, _ = _order_repair(t, ln, tally)
-    _check_repair(path, t.size, int((~k2).sum()), tally)
-    t, h = t[k2], h[k2]
+    ndrop = t.size - int(np.count_nonzero(k2))
+    _check_repair(path, t.size, ndrop, tally)
+    if ndrop:
+        t, h = t[k2], h[k2]
     if t.size == 0:
         rej, _ = tally.result()
         raise InputError(path, f"no valid sample in column {hname!r} (rejected: {rej or 'none'})")
     rej, first = tally.result()
-    return HeadingLog(path=path, t=np.ascontiguousarray(t, dtype=np.float64), heading=wrap360(h),
+    return HeadingLog(path=path, t=np.ascontiguousarray(t, dtype=np.float64), heading=_wrap360(h),
                       format=format, source=str(hname), lines=int(nrows), rejected=rej,
                       first_bad=first, skipped={}, address=None, time_basis=basis)
 
@@ -1183,17 +1777,20 @@ class HeadingChunks:
         self._dropped += int((~keep).sum())
         t, h = t[keep], h[keep]
         self.n += t.size
-        return t, wrap360(h), prev_max
+        return t, _wrap360(h), prev_max
 
     def _iter_nmea(self):
         key = None
         sentence = self.kw["sentence"]
         prev_max = -np.inf
-        for buf, before in _iter_file_chunks(self.path, self.chunk_bytes):
+        counted: list = []
+        for buf, before in _iter_file_chunks(self.path, self.chunk_bytes, counted):
             accs: dict[str, _KeyAcc] = {}
             bad = _Tally()
-            self.lines += _nmea_chunk(buf, before, self.kw["allow_missing_checksum"], accs, bad,
-                                      self.skipped, only_key=key)
+            k = _nmea_chunk(buf, before, self.kw["allow_missing_checksum"], accs, bad,
+                            self.skipped, only_key=key)
+            self.lines += k
+            counted.append(k)
             self.tally.merge(bad)
             if key is None:
                 if not accs:
@@ -1209,7 +1806,7 @@ class HeadingChunks:
             self.tally.merge(acc.tally)
             t = np.concatenate(acc.t) if acc.t else np.zeros(0)
             h = np.concatenate(acc.h) if acc.h else np.zeros(0)
-            ln = np.concatenate(acc.ln) if acc.ln else np.zeros(0, dtype=np.int64)
+            ln = _ln_concat(acc.ln)
             if acc.n_stamped == 0 and t.size:
                 raise InputError(self.path, "chunked reading needs time stamps on the lines")
             nan = np.isnan(t)
@@ -1251,10 +1848,15 @@ class HeadingChunks:
                 first = False
             if not data:
                 continue
+            df = None
+            if tname in names and hname in names and len(set(names)) == len(names):
+                # fixed-layout numeric lines: the values the string path below would give
+                df = _fixed_csv_rows(np.frombuffer(data, dtype=np.uint8), sep, names, [tname, hname])
             try:
-                df = pl.read_csv(io.BytesIO(data), has_header=False, separator=sep, infer_schema=False,
-                                 quote_char='"', encoding="utf8-lossy", truncate_ragged_lines=True,
-                                 new_columns=names)
+                if df is None:
+                    df = pl.read_csv(io.BytesIO(data), has_header=False, separator=sep, infer_schema=False,
+                                     quote_char='"', encoding="utf8-lossy", truncate_ragged_lines=True,
+                                     new_columns=names)
             except Exception as exc:  # noqa: BLE001
                 raise InputError(self.path, f"cannot parse CSV: {type(exc).__name__}") from None
             if df.height == 0:
