@@ -138,7 +138,7 @@ def test_every_sample_accounted(holes_a, holes_b, period_b, shift, interpolate):
         return
     a, b = log(ta, 359.5 + 0.01 * ta), log(tb, 359.5 + 0.01 * tb)
     try:
-        al = align(a, b, interpolate=interpolate)
+        al = align(a, b, interpolate=interpolate, compensate_rate=False)  # streaming does not compensate
     except InputError:
         return
     assert accounted(al, a, b)
@@ -241,7 +241,7 @@ def _write_pair(tmp_path, seconds, seed=7):
 def test_streaming_equals_in_memory(tmp_path, interpolate):
     pa, pb = _write_pair(tmp_path, 900)
     a, b = read_heading(pa), read_heading(pb)
-    al = align(a, b, interpolate=interpolate)
+    al = align(a, b, interpolate=interpolate, compensate_rate=False)  # streaming does not compensate
     sr = stream_moments(pa, pb, tolerance_s=al.tolerance_s, max_gap_s=al.max_gap_s, interpolate=interpolate,
                         chunk_bytes=20000)
     m = al.moments()
@@ -283,7 +283,7 @@ def _hdt_direct(path):
 def test_real_gyro_pair():
     g1p, g2p = REAL / "SKQ201822S_gyro_1-2018-12-06", REAL / "SKQ201822S_gyro_2-2018-12-06"
     g1, g2 = read_heading(g1p), read_heading(g2p)
-    al = align(g1, g2)
+    al = align(g1, g2, compensate_rate=False)  # raw nearest pairs, as computed here line by line
     t1, h1 = _hdt_direct(g1p)
     t2, h2 = _hdt_direct(g2p)
     # both gyros send at 2 Hz with stamps ~0.04 s apart: pairs are line by line
@@ -371,3 +371,32 @@ def test_nearest_matches_brute_force(ts, tf, tol):
     for k, (_, i) in claims.items():
         want[i] = k
     np.testing.assert_array_equal(got, want)
+
+
+def test_rate_compensation_removes_the_stamp_mismatch_and_adds_no_shrinkage():
+    # A turning ship (up to ~3 deg/s), tested at 10 Hz, reference at 5 Hz whose stamps sit 0.045 s
+    # off the tested ones: nearest pairs compare headings 0.045-0.055 s apart, so x carries
+    # omega * dt. Compensation must bring var(x) back to sigma_t^2 + sigma_r^2 (within 5 SE of
+    # a sample variance, SE ~ var sqrt(2/n) inflated by the small lag correlations it creates),
+    # and may only add its stated noise factor x sigma_r^2.
+    rng = np.random.default_rng(21)
+    T = 3600.0
+    true = lambda t: (10.0 + 60.0 * np.sin(2 * np.pi * t / 120.0)) % 360.0   # crosses north
+    tt = np.arange(0, T, 0.1)
+    tr = np.arange(0, T, 0.2) + 0.045
+    st, sr = 0.01, 0.005
+    a = HeadingLog("t", tt, (true(tt) + rng.normal(0, st, tt.size)) % 360, "csv", "h", tt.size, {}, {}, {})
+    b = HeadingLog("r", tr, (true(tr) + rng.normal(0, sr, tr.size)) % 360, "csv", "h", tr.size, {}, {}, {})
+    raw = align(a, b, compensate_rate=False)
+    comp = align(a, b)
+    v0 = st**2 + sr**2
+    n = comp.n
+    assert np.var(raw.x, ddof=1) > 20 * v0                       # the mismatch dominates raw pairs
+    assert comp.rate_compensated + comp.rate_uncompensated == n and comp.rate_uncompensated <= 10
+    ok = slice(10, -10)                                          # edges are left uncompensated
+    v = np.var(comp.x[ok], ddof=1)
+    added = comp.rate_noise_factor * sr**2
+    assert 0 < comp.rate_noise_factor < 0.01
+    assert abs(v - (v0 + added)) < 5 * v0 * np.sqrt(2 / n) * 1.5
+    # the sync share left after compensation is small
+    assert comp.sync_variance < 0.05 * v

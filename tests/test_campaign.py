@@ -114,7 +114,11 @@ def test_real_gyro_pair_numbers_equal_an_independent_computation(capsys):
         j = min(range(max(0, bisect_left(tb, t) - 1), min(len(tb), bisect_left(tb, t) + 1)),
                 key=lambda k: abs(tb[k] - t))
         if abs(tb[j] - t) <= 0.25:
-            x.append(((h - b[j][1] + 180) % 360 - 180) * 60)
+            dx = (h - b[j][1] + 180) % 360 - 180
+            if 0 < j < len(b) - 1:  # stamp-mismatch compensation with the reference's rate
+                w = ((b[j + 1][1] - b[j - 1][1] + 180) % 360 - 180) / (tb[j + 1] - tb[j - 1])
+                dx -= w * (t - tb[j])
+            x.append(dx * 60)
     x = np.array(x)
     assert r["n"] == x.size == 2000
     assert r["mean"] == pytest.approx(x.mean(), rel=1e-9)

@@ -87,6 +87,9 @@ class Alignment:
     pair_dt_mean_s: float | None = None
     pair_dt_max_s: float | None = None
     rate: np.ndarray | None = None
+    rate_compensated: int = 0
+    rate_uncompensated: int = 0
+    rate_noise_factor: float | None = None
 
     @property
     def n(self) -> int:
@@ -115,6 +118,9 @@ class Alignment:
             "sync_fraction": _f(self.sync_variance / var) if self.sync_variance is not None and var > 0 else None,
             "pair_dt_mean_s": _f(self.pair_dt_mean_s),
             "pair_dt_max_s": _f(self.pair_dt_max_s),
+            "rate_compensated": int(self.rate_compensated),
+            "rate_uncompensated": int(self.rate_uncompensated),
+            "rate_noise_factor": _f(self.rate_noise_factor),
             "segments": [[int(a), int(b)] for a, b in self.segments],
             "gaps": [{k: (_f(v) if isinstance(v, float) else v) for k, v in g.items()} for g in self.gaps],
             "used": dict(self.used),
@@ -400,6 +406,42 @@ def _segments(tp, max_gap, gap_lists):
     return [(int(edges[i]), int(edges[i + 1])) for i in range(edges.size - 1)]
 
 
+#: Span (s) of the central difference that estimates the reference's heading rate for the
+#: stamp-mismatch compensation: long enough that the reference's noise barely enters, short
+#: against ship yaw (a 9 s yaw oscillation loses 2 % of its rate).
+RATE_SPAN_S = 1.0
+
+
+def _central_rate(t, u, max_gap, span_s=RATE_SPAN_S):
+    """Rate (deg/s) at each sample from u[i+k] - u[i-k] (sample i itself left out), k ~ span/2
+    periods; ok is False where the window leaves the record or spans a gap."""
+    n = t.size
+    omega = np.zeros(n)
+    ok = np.zeros(n, dtype=bool)
+    span = np.ones(n)
+    if n < 3:
+        return omega, ok, span
+    h = float(np.median(np.diff(t)))
+    k = max(1, int(round(0.5 * span_s / h))) if h > 0 else 1
+    if n <= 2 * k:
+        return omega, ok, span
+    dtw = t[2 * k:] - t[:-2 * k]
+    good = (dtw > 0) & (dtw <= 2 * k * h + max_gap)
+    # no step inside the window longer than max_gap (a gap)
+    step = np.diff(t)
+    big = np.flatnonzero(step > max_gap)
+    if big.size:
+        c = np.zeros(n, dtype=np.int64)
+        c[big + 1] = 1
+        c = np.cumsum(c)  # gap count up to each sample
+        good &= (c[2 * k:] - c[:-2 * k]) == 0
+    sl = slice(k, n - k)
+    omega[sl] = np.where(good, (u[2 * k:] - u[:-2 * k]) / np.where(good, dtw, 1.0), 0.0)
+    ok[sl] = good
+    span[sl] = np.where(good, dtw, 1.0)
+    return omega, ok, span
+
+
 def _rate(t, h, u=None):
     """Heading rate (deg/s) at each sample: centred difference of the unwrapped heading."""
     if t.size < 2:
@@ -651,7 +693,8 @@ def _count_status(status):
 
 
 def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_gap_s=None,
-          offset="none", interpolate=False, correction=None, max_offset_s=DEFAULT_MAX_OFFSET_S) -> Alignment:
+          offset="none", interpolate=False, correction=None, max_offset_s=DEFAULT_MAX_OFFSET_S,
+          compensate_rate=True) -> Alignment:
     """Pair two heading logs into x = tested - reference, wrapped to (-180, 180] degrees.
 
     Parameters
@@ -670,6 +713,14 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
         Interpolate the faster channel at the slower one's stamps (reports the variance factor).
     correction : (headings, corrections) or path, optional
         Per-rhumb correction added to the tested heading before differencing.
+    compensate_rate : bool
+        Remove the heading change between the two stamps of each nearest pair (default):
+        x - omega_ref * (t_tested - t_ref), with omega_ref the reference's heading rate from a
+        central difference over about RATE_SPAN_S seconds that leaves out the paired sample
+        itself. Unlike interpolation this cannot shrink either channel's noise; it adds
+        ``rate_noise_factor`` x sigma_ref^2 of variance (white reference noise), typically
+        < 0.1 %. Pairs whose difference window meets a gap or an edge are left as they are and
+        counted (``rate_uncompensated``).
 
     Examples
     --------
@@ -764,7 +815,8 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
     segs = _segments(r["tp"] if not slow_is_tested else r["tp"], max_gap,
                      [(gs_s, ge_s), r["gaps_f"]])
     # heading rate of the reference at each pair
-    rate_r = _rate(tr, reference.heading, prep.unwrap(reference.heading))
+    u_ref = prep.unwrap(reference.heading)
+    rate_r = _rate(tr, reference.heading, u_ref)
     prep = None
     if slow_is_tested:
         ridx = r["jf"]
@@ -774,21 +826,37 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
     del rate_r
     wf = r["wfactor"]
     factor = float(np.mean(wf)) if wf is not None else None
-    dt = r["dt"]
+    dt = r["dt"]  # t_tested - t_ref of each pair (after the applied offset)
+    x = r["x"]
+    n_comp, n_uncomp, noise_factor = 0, 0, None
+    e_pair = dt
+    if compensate_rate and not interpolate and dt.size:
+        omega, okc, span = _central_rate(tr, u_ref, max_gap)
+        om, ok, sp = omega[ridx], okc[ridx], span[ridx]
+        del omega, okc, span
+        corr = np.where(ok, om * dt, 0.0)
+        x = _wrap180_owned(np.subtract(x, corr))
+        n_comp = int(np.count_nonzero(ok))
+        n_uncomp = int(ok.size - n_comp)
+        if n_comp:
+            noise_factor = float(np.mean(2.0 * dt[ok] ** 2 / sp[ok] ** 2))
+        e_pair = np.where(ok, 0.0, dt)
+    del u_ref
     sync = None
     if est is not None:
         delta = est - applied
-        e = dt - delta
+        e = e_pair - delta
         s = rate * e
         sync = float(np.var(s, ddof=1) if s.size > 1 else 0.0) + float(np.mean(rate ** 2)) * (est_sd or 0.0) ** 2
     return Alignment(
-        t=np.add(tp, 0.0, out=tp), x=r["x"], heading=r["h_ref"], segments=segs, gaps=gaps,
+        t=np.add(tp, 0.0, out=tp), x=x, heading=r["h_ref"], segments=segs, gaps=gaps,
         method="interp" if interpolate else "nearest", tolerance_s=float(tol),
         interpolation_variance_factor=factor, time_offset_s=est, time_offset_sd_s=est_sd,
         offset_applied_s=applied, sync_variance=sync, rejected=rejected, used=used,
         max_gap_s=float(max_gap), slower="tested" if slow_is_tested else "reference",
         pair_dt_mean_s=float(np.mean(dt)) if dt.size else None,
         pair_dt_max_s=float(np.max(np.abs(dt))) if dt.size else None, rate=rate,
+        rate_compensated=n_comp, rate_uncompensated=n_uncomp, rate_noise_factor=noise_factor,
     )
 
 

@@ -19,7 +19,8 @@ worst-case bounds, its verdict and the homogeneity of the runs. The campaign fil
     bias_max = 5.0              # optional
     [align]
     offset = "auto"             # none | auto | seconds
-    max_gap_s = 1.0             # optional; also tolerance_s, interpolate, correction (a file)
+    max_gap_s = 1.0             # optional; also tolerance_s, interpolate, correction (a file),
+                                # compensate_rate (default true: remove heading rate x stamp mismatch)
     [[runs]]
     name = "Run 1"
     tested = "run1_tested.csv"  # relative to this file, or a table {path, format, time_column,
@@ -50,7 +51,7 @@ _TOP_KEYS = {"title", "units", "variant", "tested_model", "reference_model", "mo
              "correlation", "reference", "norm", "align", "runs"}
 _REF_KEYS = {"sigma_ref", "sigma_ref_max", "eps_ref", "var_sigma_ref2", "n_cal"}
 _NORM_KEYS = {"sigma_max", "bias_max"}
-_ALIGN_KEYS = {"offset", "tolerance_s", "max_gap_s", "interpolate", "correction"}
+_ALIGN_KEYS = {"offset", "tolerance_s", "max_gap_s", "interpolate", "correction", "compensate_rate"}
 _RUN_KEYS = {"name", "tested", "reference", "difference", "channels"}
 _FILE_KEYS = {"path", "format", "time_column", "heading_column", "column", "unit", "sentence",
               "allow_missing_checksum", "start_time", "rate"}
@@ -267,8 +268,9 @@ def load_campaign(path) -> CampaignConfig:
     for k in ("tolerance_s", "max_gap_s"):
         if k in align:
             align[k] = _num(path, f"align.{k}", align[k], positive=True)
-    if "interpolate" in align and not isinstance(align["interpolate"], bool):
-        raise _bad(path, f"'align.interpolate' must be true or false, got {align['interpolate']!r}")
+    for k in ("interpolate", "compensate_rate"):
+        if k in align and not isinstance(align[k], bool):
+            raise _bad(path, f"'align.{k}' must be true or false, got {align[k]!r}")
     if "correction" in align:
         align["correction"] = base / align["correction"]
 
@@ -339,7 +341,7 @@ def _offset(path, v):
 
 def config_from_args(run_groups, *, reference, sigma_max, variant=2, offset="none", units="deg",
                      model="2", M=1.0, P=0.997, bias_max=None, correlation="auto",
-                     unit_in="deg") -> CampaignConfig:
+                     unit_in="deg", compensate_rate=True) -> CampaignConfig:
     """A campaign from the CLI's repeated `--run NAME --tested F --reference F` groups."""
     runs = []
     for i, g in enumerate(run_groups):
@@ -362,10 +364,12 @@ def config_from_args(run_groups, *, reference, sigma_max, variant=2, offset="non
         raise HeadcheckError(str(e)) from None
     return CampaignConfig(runs=tuple(runs), reference=reference, sigma_max=sigma_max, units=units,
                           variant=variant, model=model, M=M, P=P, bias_max=bias_max,
-                          correlation=correlation, align={"offset": _offset(None, offset)})
+                          correlation=correlation,
+                          align={"offset": _offset(None, offset), "compensate_rate": bool(compensate_rate)})
 
 
-def override(cfg: CampaignConfig, *, variant=None, offset=None, units=None, correlation=None) -> CampaignConfig:
+def override(cfg: CampaignConfig, *, variant=None, offset=None, units=None, correlation=None,
+             compensate_rate=None) -> CampaignConfig:
     """The command line's options win over the campaign file's."""
     kw = {}
     if variant is not None:
@@ -374,6 +378,8 @@ def override(cfg: CampaignConfig, *, variant=None, offset=None, units=None, corr
         kw["correlation"] = correlation
     if offset is not None:
         kw["align"] = {**cfg.align, "offset": _offset(None, offset)}
+    if compensate_rate is not None:
+        kw["align"] = {**kw.get("align", cfg.align), "compensate_rate": bool(compensate_rate)}
     if units is not None and units != cfg.units:
         raise HeadcheckError(f"--units {units} differs from the campaign file's units {cfg.units}: "
                              "change the file, so that its sigma values and the results agree")
@@ -674,6 +680,15 @@ def analyze_hat(spec: RunSpec, cfg: CampaignConfig, progress=_noop, cache=None) 
                                      return_info=True)
     if t.size < 10:
         raise InputError(spec.channels[0].file.path, f"run {spec.name!r}: only {t.size} common samples")
+    # heading change between each channel's picked sample and the base stamp, removed with the
+    # base channel's rate as align() does for two channels (align.compensate_rate)
+    base = logs[base_i]
+    u = np.unwrap(base.heading, period=360.0)
+    max_gap = 3.0 * float(np.median(np.diff(base.t)))
+    omega, ok, _span = align._central_rate(base.t, u, max_gap)
+    bi = info["base_index"]
+    om, okb = omega[bi], ok[bi] & bool(cfg.align.get("compensate_rate", True))
+    hd = {nm: hd[nm] - np.where(okb, om * info["mismatch_s"][nm], 0.0) for nm in names}
     pivot = names[0]
     ch = {nm: from_deg(wrap180(hd[nm] - hd[pivot]), cfg.units) for nm in names}
     progress(f"{spec.name}: N-cornered hat")
@@ -684,7 +699,8 @@ def analyze_hat(spec: RunSpec, cfg: CampaignConfig, progress=_noop, cache=None) 
     if ref is not None:
         res_p = hat.n_cornered_hat(ch, segments=segs, wrap=False, level=cfg.P, unit=cfg.units,
                                    prior={ref.name: (cfg.reference.sigma_ref, cfg.reference.eps_ref)})
-    pairing = {k: v for k, v in info.items() if k not in ("segments",)}
+    pairing = {k: v for k, v in info.items() if k not in ("segments", "mismatch_s", "base_index")}
+    pairing["rate_compensated"] = int(np.count_nonzero(okb))
     pairing["n_segments"] = len(segs or [])
     return HatRun(spec.name, tuple(names), ref.name if ref else None, cfg.units, res, res_p,
                   offsets, pairing)

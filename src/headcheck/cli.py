@@ -288,7 +288,8 @@ def cmd_analyze(args, run_groups):
                 raise HeadcheckError("give either a campaign file or --run/--tested/--reference groups, not both")
             cfg = campaign.load_campaign(args.campaign)
             cfg = campaign.override(cfg, variant=args.variant, offset=args.offset, units=args.units,
-                                    correlation=args.correlation)
+                                    correlation=args.correlation,
+                                    compensate_rate=False if args.no_rate_compensation else None)
         else:
             if not run_groups:
                 raise HeadcheckError("headcheck analyze: give a campaign file or --tested F --reference F "
@@ -299,7 +300,8 @@ def cmd_analyze(args, run_groups):
                 run_groups, reference=_reference(args), sigma_max=args.sigma_max,
                 variant=args.variant or 2, offset=args.offset or "none", units=args.units or "deg",
                 model=args.model or "2", M=args.M, P=args.P, bias_max=args.bias_max,
-                correlation=args.correlation or "auto", unit_in=args.unit_in)
+                correlation=args.correlation or "auto", unit_in=args.unit_in,
+                compensate_rate=not args.no_rate_compensation)
         result = campaign.analyze_campaign(cfg, progress=progress)
     finally:
         progress.done()
@@ -436,6 +438,8 @@ def build_parser():
     q.add_argument("--model", choices=("2", "normal", "2a", "2b", "2c", "empirical"))
     q.add_argument("--M", type=float, default=1.0)
     q.add_argument("--P", type=float, default=0.997)
+    q.add_argument("--no-rate-compensation", action="store_true",
+                   help="keep the raw nearest pairs (do not remove heading rate x stamp mismatch)")
     q.add_argument("--correlation", choices=("auto", "iid"),
                    help="D(D~_x) correlation-aware (auto, default) or the paper's iid value")
     q.add_argument("--out", help="write report.html and results.json into this folder")

@@ -925,10 +925,11 @@ def align_channels(logs: Sequence, names: Sequence[str], *, tol: float | None = 
     keep = np.ones(tb.size, bool)
     info = {"base": names[ib], "tol": tol, "n_base": int(tb.size), "dropped": {},
             "offsets": offsets}
-    picked = {}
+    picked, mismatch = {}, {}
     for i, (nm, t, h) in enumerate(zip(names, ts, hs)):
         if i == ib:
             picked[nm] = h
+            mismatch[nm] = np.zeros(tb.size)
             continue
         j = np.clip(np.searchsorted(t, tb), 1, t.size - 1)
         left_closer = (tb - t[j - 1]) <= (t[j] - tb)
@@ -941,9 +942,14 @@ def align_channels(logs: Sequence, names: Sequence[str], *, tol: float | None = 
         info["dropped"][f"{nm}: no sample within tol"] = int((far & keep).sum())
         keep &= ~far
         picked[nm] = h[j]
+        mismatch[nm] = t[j] - tb
     t_out = tb[keep]
     out = {nm: picked[nm][keep] for nm in names}
     if return_info:
+        # stamp mismatch of each channel's picked sample against the base stamp (s), and the
+        # base samples kept, for a heading-rate compensation by the caller
+        info["mismatch_s"] = {nm: mismatch[nm][keep] for nm in names}
+        info["base_index"] = np.flatnonzero(keep)
         gaps = np.flatnonzero(np.diff(t_out) > 1.5 * dts[ib]) + 1
         edges = np.concatenate([[0], gaps, [t_out.size]])
         info["segments"] = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
