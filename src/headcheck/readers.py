@@ -1088,6 +1088,16 @@ def _order_repair(t: np.ndarray, ln: np.ndarray, tally: _Tally, prev_max: float 
     return ~(dup | back), float(m[-1])
 
 
+def _repair_order(path, t, h, ln, tally):
+    """Drop (and count) duplicate and backward time stamps; refuse a file where too many are."""
+    keep, _ = _order_repair(t, ln, tally)
+    ndrop = t.size - int(np.count_nonzero(keep))
+    _check_repair(path, t.size, ndrop, tally)
+    if ndrop:
+        t, h = t[keep], h[keep]
+    return t, h
+
+
 def _check_repair(path, n_total, n_dropped, tally):
     if n_dropped > 10 and n_dropped > MAX_REPAIR_FRACTION * max(n_total, 1):
         first = (tally.first.get("backward_time") or tally.first.get("duplicate_time") or [None])[0]
@@ -1167,12 +1177,8 @@ def read_nmea(path, *, sentence=None, allow_missing_checksum=False, start_time=N
         ln = _ln_concat(acc.ln)
         acc.ln.clear()
         t, h, ln, basis = _resolve_times(path, t, h, ln, acc, tally, start_time, rate)
-        keep, _ = _order_repair(t, ln, tally)
+        t, h = _repair_order(path, t, h, ln, tally)
         del ln
-        ndrop = t.size - int(np.count_nonzero(keep))
-        _check_repair(path, t.size, ndrop, tally)
-        if ndrop:
-            t, h = t[keep], h[keep]
     if t.size == 0:
         rej, _ = tally.result()
         raise InputError(path, f"no valid {key} sample (rejected: {rej or 'none'})")
@@ -1596,11 +1602,7 @@ def read_table_heading(path, *, format="csv", time_column=None, heading_column=N
     else:
         t, h, ln = t[keep], h[keep], lineno[keep]
     del keep
-    k2, _ = _order_repair(t, ln, tally)
-    ndrop = t.size - int(np.count_nonzero(k2))
-    _check_repair(path, t.size, ndrop, tally)
-    if ndrop:
-        t, h = t[k2], h[k2]
+    t, h = _repair_order(path, t, h, ln, tally)
     if t.size == 0:
         rej, _ = tally.result()
         raise InputError(path, f"no valid sample in column {hname!r} (rejected: {rej or 'none'})")
