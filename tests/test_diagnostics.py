@@ -504,6 +504,22 @@ def test_oadev_matches_allantools(n, rate):
         np.testing.assert_allclose(g, w, rtol=1e-12, atol=0)
 
 
+def _assert_close(a, b, where):
+    """Numbers to 1e-9 relative; strings, flags and None exactly; lists and dicts recursively."""
+    if isinstance(b, dict):
+        assert isinstance(a, dict) and a.keys() == b.keys(), where
+        for k in b:
+            _assert_close(a[k], b[k], f"{where}.{k}")
+    elif isinstance(b, (list, tuple)):
+        assert isinstance(a, (list, tuple)) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_close(x, y, f"{where}[{i}]")
+    elif isinstance(b, (str, bool)) or b is None:
+        assert a == b, where
+    else:
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-300), where
+
+
 @pytest.mark.parametrize("segments", [None, [(0, 90_000), (90_300, 200_000)]])
 def test_diagnose_parts_equal_the_standalone_checks(segments):
     # diagnose shares fits and autocovariances between its steps; the numbers must be those of
@@ -535,6 +551,6 @@ def test_diagnose_parts_equal_the_standalone_checks(segments):
         a, b = got.to_dict(), want.to_dict()
         assert a.keys() == b.keys()
         for k in a:
-            assert a[k] == pytest.approx(b[k], rel=1e-9, abs=1e-300), k
+            _assert_close(a[k], b[k], k)
     sd, neff = dg.mean_uncertainty(x, t=t, periodic=removed, **kw)
     assert d.mean_sd == pytest.approx(sd, rel=1e-12) and d.n_eff_mean == pytest.approx(neff, rel=1e-12)
