@@ -279,3 +279,19 @@ def test_report_written_once_then_refused(tmp_path, capsys):
     assert "already exists" in err and "--force" in err and err.count("\n") == 1
     assert (tmp_path / "out" / "results.json").read_text() == first
     assert cli.main(args + ["--force"]) == 0
+
+
+def test_the_bias_norm_enters_the_campaign_verdict(tmp_path):
+    rng = np.random.default_rng(6)
+    files = _difference_files(tmp_path, [1.0, 1.0], 0.5, 5000, rng, means=[0.0, 3.0])
+    from headcheck.reference import Reference
+
+    runs = tuple(campaign.RunSpec(f"R{i}", difference=campaign.FileSpec(f)) for i, f in enumerate(files))
+    base = dict(runs=runs, reference=Reference.from_eps_ref(0.5, 0.02), sigma_max=1.5, units="arcmin", variant=3)
+    free = campaign.analyze_campaign(campaign.CampaignConfig(**base)).to_dict()
+    assert free["campaign"]["verdict"] == "pass"
+    d = campaign.analyze_campaign(campaign.CampaignConfig(**base, bias_max=1.0)).to_dict()
+    # |a| = 3 arcmin +- ~0.01 against a 1 arcmin norm: the second run fails on its bias
+    assert [r["bias_decision"]["decision"] for r in d["runs"]] == ["pass", "fail"]
+    assert d["campaign"]["verdict"] == "fail"
+    assert any("bias norm" in w for w in d["campaign"]["warnings"])

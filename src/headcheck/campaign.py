@@ -796,7 +796,14 @@ def analyze_campaign(cfg: CampaignConfig | str | Path, *, progress=None) -> Camp
     pooled = pooled_estimate(runs, cfg, between) if len(runs) >= 2 else None
     bounds = method.worst_bounds([r.estimate.bounds for r in runs])
     worst = max(runs, key=lambda r: max(abs(r.estimate.bounds[0]), abs(r.estimate.bounds[1])))
-    verdict = _campaign_verdict([r.estimate.verdict for r in runs])
+    verdicts = [r.estimate.verdict for r in runs]
+    if cfg.bias_max is not None:  # the optional norm on the bias enters the campaign's verdict
+        verdicts += [r.bias_decision.decision for r in runs]
+        bad = [r.name for r in runs if r.bias_decision.decision != "pass"]
+        if bad:
+            warnings.append(f"the bias norm |a| <= {cfg.bias_max:g} {cfg.units} is not met with certainty in "
+                            f"{', '.join(bad)}; the campaign verdict includes it")
+    verdict = _campaign_verdict(verdicts)
     return CampaignResult(config=cfg, runs=tuple(runs), bounds=bounds, verdict=verdict,
                           worst_run=worst.name, pooled=pooled, homogeneity=homog, warnings=tuple(warnings),
                           hats=tuple(hats))
