@@ -579,9 +579,7 @@ def analyze_run(spec: RunSpec, cfg: CampaignConfig, progress=_noop, cache=None) 
     diag = diagnostics.diagnose(x, t, sigma_ref=cfg.reference.sigma_ref, reference_law=m.reference_law,
                                 segments=segments)
     corr = cfg.correlation == "auto"
-    mean_sd = None
-    if corr:
-        mean_sd = float(diagnostics.mean_uncertainty(x, segments=segments, t=t)[0])
+    mean_sd = float(diag.mean_sd) if corr and diag.mean_sd is not None else None  # correlation-aware
     est = method.estimate_moments(mom, cfg.reference, cfg.sigma_max, model=m, M=cfg.M, P=cfg.P,
                                   variant=cfg.variant, var_dx=diag.var_dx if corr else None,
                                   mean_sd=mean_sd)
