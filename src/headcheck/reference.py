@@ -84,8 +84,11 @@ class Reference:
 
     @property
     def eps_ref(self) -> float:
-        """sqrt(D(sigma_ref^2)) / (2 sigma_ref^2), the relative accuracy of sigma_ref."""
-        return math.sqrt(self.var_sigma_ref2) / (2.0 * self.sigma_ref2)
+        """sqrt(D(sigma_ref^2)) / (2 sigma_ref^2), the relative accuracy of sigma_ref.
+
+        Rounded to 15 significant digits, so that an eps_ref given as 0.05 reads back as 0.05.
+        """
+        return float(f"{math.sqrt(self.var_sigma_ref2) / (2.0 * self.sigma_ref2):.15g}")
 
     @property
     def n_cal(self) -> float:
