@@ -46,6 +46,7 @@ from .errors import HeadcheckError, InputError
 from .models import get_model
 from .reference import Reference
 from .stats import Moments
+from .jsonout import clean as _clean
 
 _TOP_KEYS = {"title", "units", "variant", "tested_model", "reference_model", "model", "P", "M",
              "correlation", "reference", "norm", "align", "runs"}
@@ -387,18 +388,6 @@ def override(cfg: CampaignConfig, *, variant=None, offset=None, units=None, corr
 
 
 # ------------------------------------------------------------------ results
-def _clean(v):
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        return v if math.isfinite(v) else None
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    return v
-
 
 @dataclass(frozen=True)
 class RunResult:

@@ -27,16 +27,11 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def _clean_json(obj):
-    """NaN/inf -> null everywhere (strict JSON)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean_json(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean_json(v) for v in obj]
-    return obj
 
+def _clean_json(obj):
+    from .jsonout import clean
+
+    return clean(obj)
 
 def _print_json(obj):
     print(json.dumps(_clean_json(obj), default=_json_default, allow_nan=False))

@@ -34,6 +34,7 @@ import numpy as np
 
 from .errors import HeadcheckError
 from .stats import Moments
+from .jsonout import clean as _clean
 
 #: Schuler period, s (84.4 min).
 SCHULER_PERIOD_S = 84.4 * 60.0
@@ -49,25 +50,6 @@ SOKAL_C = 5.0
 # ----------------------------------------------------------------------------------------------
 # helpers
 # ----------------------------------------------------------------------------------------------
-
-def _clean(v):
-    """JSON-ready plain types (NaN/inf -> None)."""
-    if isinstance(v, dict):
-        return {str(k): _clean(u) for k, u in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(u) for u in v]
-    if isinstance(v, np.ndarray):
-        return [_clean(u) for u in v.tolist()]
-    if hasattr(v, "to_dict"):
-        return v.to_dict()
-    if isinstance(v, (bool, np.bool_)):
-        return bool(v)
-    if isinstance(v, (int, np.integer)):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        f = float(v)
-        return f if math.isfinite(f) else None
-    return v
 
 
 def _asdict(obj) -> dict:

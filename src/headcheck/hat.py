@@ -57,6 +57,7 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 
 from .angles import wrap180
+from .jsonout import clean as _clean
 
 __all__ = [
     "HatChannel", "HatPair", "HatResult", "n_cornered_hat", "hat_from_differences",
@@ -66,19 +67,6 @@ __all__ = [
 
 SOKAL_C = 5.0
 
-
-def _clean(v):
-    """JSON-ready scalar: NaN/inf -> None, numpy scalars -> Python."""
-    if v is None or isinstance(v, (bool, str)):
-        return v
-    if isinstance(v, (np.bool_,)):
-        return bool(v)
-    if isinstance(v, (int, np.integer)):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        return v if math.isfinite(v) else None
-    return v
 
 
 def _k_two_sided(level: float) -> float:

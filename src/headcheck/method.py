@@ -30,16 +30,10 @@ from scipy import special
 
 from .models import ErrorModel, get_model
 from .reference import Reference
+from .jsonout import clean as _clean
 
 SQRT3 = math.sqrt(3.0)
 
-
-def _clean(v):
-    """JSON-ready: NaN/inf -> None, numpy scalars -> Python."""
-    if isinstance(v, float) or hasattr(v, "dtype"):
-        v = float(v)
-        return v if math.isfinite(v) else None
-    return v
 
 
 def k_factor(P: float = 0.997, law: str = "normal", *, paper_rounding: bool = True) -> float:

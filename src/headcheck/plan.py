@@ -25,6 +25,7 @@ import numpy as np
 
 from . import risk as _risk
 from .models import ErrorModel, get_model
+from .jsonout import clean as _clean
 
 __all__ = [
     "eps", "eps_floor", "eps_k_inf", "sigma_sd_lower_bound_rel", "n_max", "n_for_eps",
@@ -40,16 +41,6 @@ def _model(model) -> ErrorModel:
                          "no kurtosis before the data exist")
     return m
 
-
-def _clean(v):
-    if v is None:
-        return None
-    if isinstance(v, (bool, np.bool_)):
-        return bool(v)
-    if isinstance(v, (int, np.integer)):
-        return int(v)
-    v = float(v)
-    return v if math.isfinite(v) else None
 
 
 def _nterm(k2, m: ErrorModel):

@@ -24,6 +24,7 @@ import tempfile
 from pathlib import Path
 
 from .errors import HeadcheckError
+from .jsonout import clean as _clean
 
 DIGITS = 5
 DASH = "—"
@@ -79,18 +80,6 @@ def _get(d, path, default=None):
             return default
     return default if cur is None else cur
 
-
-def _clean(v):
-    """JSON-ready: NaN/inf -> None, tuples -> lists, numpy scalars -> Python."""
-    if isinstance(v, dict):
-        return {str(k): _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    if hasattr(v, "tolist") and not isinstance(v, (str, bytes)):
-        return _clean(v.tolist())
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
 
 
 def _markup():
