@@ -13,9 +13,13 @@ from __future__ import annotations
 
 import argparse
 import math
-import time
+import sys
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import best as _best  # noqa: E402
 
 
 def series(n: int, seed: int, rate: float = 100.0):
@@ -31,15 +35,6 @@ def series(n: int, seed: int, rate: float = 100.0):
     ar = lfilter([1.0], [1.0, -rho], e)
     x = 0.5 * rng.standard_normal(n) + 0.3 * ar + 0.2 * np.sin(2 * np.pi * t / SCHULER_PERIOD_S + 0.4)
     return x, t
-
-
-def _best(fn, repeat):
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def main(argv=None):

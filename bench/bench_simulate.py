@@ -7,18 +7,13 @@ Run by hand: ``python bench/bench_simulate.py [--repeat R]``. Prints the wall ti
 from __future__ import annotations
 
 import argparse
-import time
+import sys
+from pathlib import Path
 
 from headcheck import simulate
 
-
-def _best(fn, repeat):
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import best as _best  # noqa: E402
 
 
 def main(argv=None):

@@ -370,26 +370,19 @@ def _strip(buf, s, e, chars=b" \t\r"):
     e = e.copy()
     if buf.size == 0:
         return s, e
-    for _ in range(64):
-        ce = buf[np.clip(e - 1, 0, buf.size - 1)]
-        m = e > s
-        mm = np.zeros_like(m)
-        for ch in chars:
-            mm |= ce == ch
-        mm &= m
-        if not mm.any():
-            break
-        e -= mm
-    for _ in range(64):
-        cs = buf[np.clip(s, 0, buf.size - 1)]
-        m = e > s
-        mm = np.zeros_like(m)
-        for ch in chars:
-            mm |= cs == ch
-        mm &= m
-        if not mm.any():
-            break
-        s += mm
+    for at_end in (True, False):  # trailing characters first, then leading ones
+        for _ in range(64):
+            c = buf[np.clip(e - 1 if at_end else s, 0, buf.size - 1)]
+            mm = np.zeros(s.shape, dtype=bool)
+            for ch in chars:
+                mm |= c == ch
+            mm &= e > s
+            if not mm.any():
+                break
+            if at_end:
+                e -= mm
+            else:
+                s += mm
     return s, e
 
 
