@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import time
@@ -183,15 +182,19 @@ def hwm():  # peak RSS of this process (VmHWM is per address space: reset at exe
 mode, a, b = sys.argv[1], sys.argv[2], sys.argv[3]
 import numpy as np, polars
 from headcheck.readers import read_heading
-from headcheck.align import align, stream_moments
+from headcheck.align import align
+from headcheck.stream import stream_moments  # defaults: offset estimated, stamps rate-compensated
 base = hwm()
 t = time.perf_counter()
+extra = {}
 if mode == "pair":
     al = align(read_heading(a), read_heading(b)); n = al.moments().n
 else:
-    n = stream_moments(a, b).moments.n
+    sr = stream_moments(a, b); n = sr.moments.n
+    extra = {k: v for k, v in sr.to_dict().items() if k in ("time_offset_s", "time_offset_sd_s", "rate_compensated",
+                                                           "rate_uncompensated", "peak_buffer", "offset_blocks")}
 dt = time.perf_counter() - t
-print(json.dumps({"peak_mb": hwm(), "after_imports_mb": base, "n": n, "s": dt}))
+print(json.dumps({"peak_mb": hwm(), "after_imports_mb": base, "n": n, "s": dt, **extra}))
 """
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from functools import reduce
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from headcheck.align import align, apply_correction, estimate_offset, read_correction, stream_moments
+from headcheck.align import align, apply_correction, estimate_offset, read_correction
 from headcheck.errors import InputError
 from headcheck.readers import HeadingLog, read_heading
 
@@ -209,58 +208,7 @@ def test_correction_is_periodic(tmp_path):
     assert np.var(raw.x) > 0.1 and np.var(cor.x) < 2e-4
 
 
-# --------------------------------------------------------------------------- streaming
-
-
-def _xor(body):
-    return "%02X" % reduce(lambda x, y: x ^ y, body.encode(), 0)
-
-
-def _write_pair(tmp_path, seconds, seed=7):
-    rng = np.random.default_rng(seed)
-    t = np.arange(0, seconds, 0.1)
-    lose = (t > seconds * 0.4) & (t < seconds * 0.4 + 3.0)  # a 3 s dropout in the tested log
-    ta, ha = t[~lose], (ship(t[~lose]) + rng.normal(0, 0.03, (~lose).sum())) % 360
-    lines = []
-    for i, (ti, hi) in enumerate(zip(ta, ha)):
-        body = f"HEHDT,{hi:.3f},T"
-        cs = _xor(body) if i % 997 else "00"  # some bad checksums
-        lines.append(f"{1.7e9 + ti:.3f},${body}*{cs}")
-        if i % 5 == 0:
-            lines.append(f"{1.7e9 + ti + 0.01:.3f},$TIROT,1.0,A*{_xor('TIROT,1.0,A')}")
-    pa = tmp_path / f"tested_{seconds}.nmea"
-    pa.write_text("\n".join(lines) + "\n")
-    tb = np.arange(0.04, seconds + 5, 0.2)
-    hb = (ship(tb) + rng.normal(0, 0.02, tb.size)) % 360
-    pb = tmp_path / f"reference_{seconds}.csv"
-    pb.write_text("time,heading\n" + "".join(f"{1.7e9 + x:.3f},{y:.4f}\n" for x, y in zip(tb, hb)))
-    return pa, pb
-
-
-@pytest.mark.parametrize("interpolate", [False, True])
-def test_streaming_equals_in_memory(tmp_path, interpolate):
-    pa, pb = _write_pair(tmp_path, 900)
-    a, b = read_heading(pa), read_heading(pb)
-    al = align(a, b, interpolate=interpolate, compensate_rate=False)  # streaming does not compensate
-    sr = stream_moments(pa, pb, tolerance_s=al.tolerance_s, max_gap_s=al.max_gap_s, interpolate=interpolate,
-                        chunk_bytes=20000)
-    m = al.moments()
-    assert sr.moments.n == m.n == al.n
-    assert sr.moments.mean == pytest.approx(m.mean, rel=1e-9, abs=1e-12)
-    for k in ("m2", "m3", "m4"):
-        assert getattr(sr.moments, k) == pytest.approx(getattr(m, k), rel=1e-8, abs=1e-15)
-    assert sr.used == al.used and sr.rejected == al.rejected
-    assert sr.n_segments == len(al.segments) == 2 and sr.gaps == al.gaps
-    if interpolate:
-        assert sr.interpolation_variance_factor == pytest.approx(al.interpolation_variance_factor, rel=1e-9)
-
-
-def test_streaming_memory_flat(tmp_path):
-    """The carried buffer does not grow with file length (samples held, not timing)."""
-    short = stream_moments(*_write_pair(tmp_path, 300), chunk_bytes=16384)
-    long = stream_moments(*_write_pair(tmp_path, 1500), chunk_bytes=16384)
-    assert long.moments.n > 4 * short.moments.n
-    assert long.peak_buffer <= short.peak_buffer * 1.2 + 50
+# streaming: tests/test_stream.py
 
 
 # --------------------------------------------------------------------------- real data

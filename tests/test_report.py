@@ -9,7 +9,6 @@ hand-built dict with nulls, missing keys and hostile names.
 
 import json
 import math
-import os
 import re
 import shutil
 import subprocess

@@ -21,8 +21,10 @@ Choices (documented, beyond the paper):
   deviation from the spread of the estimate over 8 contiguous blocks (batch means). Offset
   convention: ``time_offset_s`` = tested clock - reference clock; applying it subtracts it from
   the tested stamps. Applied only when asked (``offset="auto"`` or a number of seconds).
-* **Synchronisation share.** With r the reference heading rate (deg/s) at each pair, e the
-  stamp mismatch of the pair after the applied offset, delta = estimated - applied offset and
+* **Synchronisation share.** With r the reference heading rate (deg/s) at each pair (the
+  central difference over about RATE_SPAN_S seconds, which the reference's noise barely
+  enters; the 3-point gradient where that window meets a gap or an edge), e the stamp
+  mismatch of the pair after the applied offset (0 where it was compensated), delta = estimated - applied offset and
   s_d its sd: ``sync_variance = var(r (e - delta)) + mean(r^2) s_d^2`` (deg^2), the part of
   var(x) that timing explains.
 * **Accounting.** For each channel every sample read is ``used`` or counted under
@@ -42,7 +44,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .angles import circular_interp, wrap180, wrap360
+from . import kernels
+from .angles import wrap180, wrap360
 from .errors import InputError
 from .readers import HeadingLog
 from .stats import Moments
@@ -53,8 +56,15 @@ DEFAULT_MAX_OFFSET_S = 10.0
 
 
 def _median_period(t) -> float:
+    if len(t) <= 1:
+        return float("nan")
+    K = kernels.get()
+    if K is not None and isinstance(t, np.ndarray) and t.dtype == np.float64 and t.ndim == 1:
+        ok, v = K.median_step(t)
+        if ok:
+            return float(v)
     # overwrite_input: the same partition and value, without a second copy of the steps
-    return float(np.median(np.diff(t), overwrite_input=True)) if len(t) > 1 else float("nan")
+    return float(np.median(np.diff(t), overwrite_input=True))
 
 
 def _f(v):
@@ -211,6 +221,9 @@ def _unwrap360(h):
     p = np.asarray(h, dtype=float)
     if p.ndim != 1 or p.size < 2:
         return np.unwrap(p, period=360.0)
+    K = kernels.get()
+    if K is not None:
+        return K.unwrap360(p)
     n = p.size
     js, ds = [], []
     for a in range(0, n - 1, _BLOCK):
@@ -251,6 +264,9 @@ def _wrap180_owned(d):
     For |d| < 360, remainder(d, 360) is d + 360 (rounded) for d < 0 and d (-0.0 -> 0.0)
     otherwise, so no fmod is needed; anything else goes to wrap180."""
     d = np.asarray(d, dtype=float)
+    K = kernels.get()
+    if K is not None and d.ndim == 1 and d.flags.writeable and d.flags.c_contiguous:
+        return K.wrap180_inplace(d)
     if d.ndim != 1 or not d.size or not (np.abs(d).max() < 360.0):
         return np.asarray(wrap180(d), dtype=float)
     neg = d < 0
@@ -296,7 +312,10 @@ class _Prep:
 def _gap_intervals(t, max_gap):
     """(start_time, end_time, index_before) of steps longer than max_gap."""
     t = np.asarray(t)
-    if t.ndim != 1 or t.size <= _BLOCK:
+    K = kernels.get()
+    if K is not None and t.ndim == 1 and t.dtype == np.float64 and t.size > 1:
+        i = K.gap_steps(t, float(max_gap))
+    elif t.ndim != 1 or t.size <= _BLOCK:
         i = np.flatnonzero(np.diff(t) > max_gap)
     else:
         n1 = t.size - 1
@@ -324,6 +343,13 @@ def _nearest(ts, tf, tol, taken=None):
     """
     n = ts.size
     ity = np.int32 if tf.size < (1 << 31) - 1 else np.int64  # indices: half the memory
+    K = kernels.get()
+    if K is not None and n and tf.size:
+        out = np.empty(n, dtype=np.int64)
+        tk = taken if taken is not None else np.zeros(1, dtype=bool)
+        if K.nearest(np.asarray(ts, dtype=float), np.asarray(tf, dtype=float), float(tol), tk,
+                     taken is not None, out):
+            return out, None
     out = np.full(n, -1, dtype=ity)
     if tf.size == 0 or n == 0:
         return out, np.zeros(n)
@@ -395,6 +421,14 @@ def _segments(tp, max_gap, gap_lists):
     n = tp.size
     if n == 0:
         return []
+    K = kernels.get()
+    if K is not None and len(gap_lists) <= 2:
+        e = np.zeros(0)
+        gl = [(np.asarray(gs, dtype=float), np.asarray(ge, dtype=float)) for gs, ge in gap_lists] + [(e, e)] * 2
+        ok, cut = K.segment_cuts(np.asarray(tp, dtype=float), float(max_gap), *gl[0], *gl[1])
+        if ok:
+            edges = np.concatenate([[0], cut, [n]])
+            return [(int(edges[i]), int(edges[i + 1])) for i in range(edges.size - 1)]
     brk = np.diff(tp) > max_gap
     for gs, ge in gap_lists:
         if gs.size:
@@ -412,17 +446,23 @@ def _segments(tp, max_gap, gap_lists):
 RATE_SPAN_S = 1.0
 
 
-def _central_rate(t, u, max_gap, span_s=RATE_SPAN_S):
+def _central_k(period, span_s=RATE_SPAN_S):
+    """Half-width (samples) of the central difference: about span_s / 2 seconds, at least 1."""
+    return max(1, int(round(0.5 * span_s / period))) if period > 0 else 1
+
+
+def _central_rate(t, u, max_gap, span_s=RATE_SPAN_S, period=None):
     """Rate (deg/s) at each sample from u[i+k] - u[i-k] (sample i itself left out), k ~ span/2
-    periods; ok is False where the window leaves the record or spans a gap."""
+    periods (``period``: the median step of t unless given, e.g. by a streaming caller that
+    holds only part of t); ok is False where the window leaves the record or spans a gap."""
     n = t.size
     omega = np.zeros(n)
     ok = np.zeros(n, dtype=bool)
     span = np.ones(n)
     if n < 3:
         return omega, ok, span
-    h = float(np.median(np.diff(t)))
-    k = max(1, int(round(0.5 * span_s / h))) if h > 0 else 1
+    h = float(np.median(np.diff(t))) if period is None else float(period)
+    k = _central_k(h, span_s)
     if n <= 2 * k:
         return omega, ok, span
     dtw = t[2 * k:] - t[:-2 * k]
@@ -491,8 +531,18 @@ def _gradient(f, x):
 # --------------------------------------------------------------------------- offset
 
 
+def _interp(q, t, u):
+    """np.interp(q, t, u); a merge kernel when q is non-decreasing (the grids here)."""
+    K = kernels.get()
+    if K is not None and q.size and t.size and (q.size < 2 or bool(q[-1] >= q[0])):
+        q = np.asarray(q, dtype=float)
+        if q.size < 2 or bool((q[1:] >= q[:-1]).all()):
+            return K.interp_sorted(q, np.asarray(t, dtype=float), np.asarray(u, dtype=float))
+    return np.interp(q, t, u)
+
+
 def _grid_series(t, h, grid, u=None):
-    return np.interp(grid, t, _unwrap360(h) if u is None else u)
+    return _interp(grid, t, _unwrap360(h) if u is None else u)
 
 
 def _offset_core(tt, ht, tr, hr, max_offset_s, blocks=8, prep=None):
@@ -523,8 +573,10 @@ def _offset_core(tt, ht, tr, hr, max_offset_s, blocks=8, prep=None):
     K = int(min(max_offset_s / g, n // 4))
     if K < 2:
         raise ValueError("search window too small for the sampling period")
-    m = 1 << int(np.ceil(np.log2(rt.size + K + 1)))
-    C = np.fft.irfft(np.fft.rfft(rt, m) * np.conj(np.fft.rfft(rr, m)), m)
+    from scipy import fft as sfft
+
+    m = sfft.next_fast_len(rt.size + K + 1, real=True)  # zero padding: no circular wrap within +-K
+    C = sfft.irfft(sfft.rfft(rt, m) * np.conj(sfft.rfft(rr, m)), m)
     lags = np.arange(-K, K + 1)
     c = C[lags % m]
     if not np.any(c > 0):
@@ -546,7 +598,7 @@ def _offset_core(tt, ht, tr, hr, max_offset_s, blocks=8, prep=None):
     base_ok = np.concatenate([mask, [False]]) & np.isfinite(rc)
 
     def setup(dd):
-        xg = np.interp(grid + dd, tt, ut_full) - ur
+        xg = _interp(grid + dd, tt, ut_full) - ur
         ok = base_ok & (grid + dd >= tt[0]) & (grid + dd <= tt[-1])
         ok &= ~_inside(grid + dd, gap_t[0] - g, gap_t[1] + g)
         return xg, np.flatnonzero(ok)
@@ -561,6 +613,7 @@ def _offset_core(tt, ht, tr, hr, max_offset_s, blocks=8, prep=None):
         return -_dot(r0, x - x.mean()) / v
 
     d = d0
+    converged = False
     for _ in range(4):
         xg, idx = setup(d)
         if idx.size < 16:
@@ -568,12 +621,17 @@ def _offset_core(tt, ht, tr, hr, max_offset_s, blocks=8, prep=None):
         eps = reg(xg, idx)
         if not np.isfinite(eps):
             raise ValueError("no heading motion to correlate")
+        d_x = d  # the offset at which xg was taken
         d = d + eps
         if abs(eps) < 1e-6 * g:
+            converged = True
             break
-    xg, idx = setup(d)
+    if not converged:
+        xg, idx = setup(d)
+        d_x = d
+    # the blocks' estimates from the last xg (converged: < 1e-6 steps from d)
     parts = np.array_split(idx, blocks)
-    ests = np.array([d + reg(xg, p) for p in parts if p.size >= 8])
+    ests = np.array([d_x + reg(xg, p) for p in parts if p.size >= 8])
     ests = ests[np.isfinite(ests)]
     sd = float(np.std(ests, ddof=1) / np.sqrt(ests.size)) if ests.size >= 3 else float("nan")
     return float(d), sd
@@ -649,6 +707,13 @@ def _pair_core(ts, hs, tf, hf, *, slow_is_tested, tol, max_gap, interpolate, lo,
         tf_j = None
     else:
         j, dist = _nearest(ts, tf, tol, taken_f)
+        K = kernels.get() if dist is None else None  # None: the pick came from the kernel
+        if K is not None:
+            sel, jf, x, tp, h_ref, dt = K.pair_arrays(ts, hs, tf, hf, j, lo, hi, bool(slow_is_tested), status, used_f)
+            del j
+            _mark_in_gap(status, ts, gs_f, ge_f)
+            return dict(sel=sel, jf=jf, x=x, tp=tp, h_ref=h_ref, dt=dt, wfactor=None, ff=None, used_f=used_f,
+                        status_s=status, gaps_f=(gs_f, ge_f))
         del dist
         ok = (j >= 0) & ~outside
         sel = np.flatnonzero(ok)
@@ -682,6 +747,13 @@ def _pair_core(ts, hs, tf, hf, *, slow_is_tested, tol, max_gap, interpolate, lo,
         tp = tp_slow if interpolate else tf_j
     return dict(sel=sel, jf=jf, x=np.asarray(x, dtype=float), tp=tp, h_ref=np.asarray(h_ref, dtype=float),
                 dt=dt, wfactor=wf, ff=ff_out, used_f=used_f, status_s=status, gaps_f=(gs_f, ge_f))
+
+
+def _mark_in_gap(status, t, gs, ge):
+    """Status 3 (unpaired) -> 2 (in_gap) where t lies strictly inside a gap of the other channel."""
+    if gs.size:
+        i3 = np.flatnonzero(status == 3)
+        status[i3[_inside(t[i3], gs, ge)]] = 2
 
 
 _STATUS = {1: "outside_overlap", 2: "in_gap", 3: "unpaired"}
@@ -738,27 +810,54 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
             raise InputError(log.path, f"too few samples to align ({log.t.size})")
     table = _resolve_table(correction)
     ht = apply_correction(tested.heading, table) if table is not None else tested.heading
-    tested_c = HeadingLog(tested.path, tested.t, ht, tested.format, tested.source, tested.lines,
-                          tested.rejected, tested.first_bad, tested.skipped, tested.address, tested.time_basis)
-    # clock offset
-    est, est_sd = None, None
+    if isinstance(offset, str) and offset not in ("none", "auto"):
+        raise ValueError(f"offset must be 'none', 'auto' or seconds, got {offset!r}")
     prep = _Prep()
-    try:
-        est, est_sd = _offset_core(tested.t, ht, reference.t, reference.heading, max_offset_s, prep=prep)
-        est_sd = est_sd if math.isfinite(est_sd) else None
-    except ValueError:
-        est, est_sd = None, None
-    if isinstance(offset, str):
-        if offset == "none":
-            applied = 0.0
-        elif offset == "auto":
-            if est is None:
-                raise InputError(f"{tested.path} vs {reference.path}", "offset='auto' but the clock offset cannot be estimated")
-            applied = float(est)
-        else:
-            raise ValueError(f"offset must be 'none', 'auto' or seconds, got {offset!r}")
+
+    def estimate():
+        try:
+            e, sd = _offset_core(tested.t, ht, reference.t, reference.heading, max_offset_s, prep=prep)
+            return e, (sd if math.isfinite(sd) else None)
+        except ValueError:
+            return None, None
+
+    # clock offset: needed first only to apply it; otherwise estimated in a thread beside the
+    # pairing (kernels and numpy release the GIL), on derived arrays computed once here
+    pending = None
+    if offset == "auto":
+        est, est_sd = estimate()
+        if est is None:
+            raise InputError(f"{tested.path} vs {reference.path}", "offset='auto' but the clock offset cannot be estimated")
+        applied = float(est)
     else:
-        applied = float(offset)
+        applied = 0.0 if offset == "none" else float(offset)
+        p_t0, p_r0 = prep.period(tested.t), prep.period(reference.t)
+        prep.unwrap(reference.heading)
+        for t in (tested.t, reference.t):
+            prep.gaps(t, 3.0 * max(p_t0, p_r0))
+        pending = _start(estimate)
+    try:
+        return _align_pairs(tested, reference, ht, applied, pending, prep, tolerance_s=tolerance_s,
+                            max_gap_s=max_gap_s, interpolate=interpolate, compensate_rate=compensate_rate,
+                            est=None if pending else (est, est_sd))
+    finally:
+        if pending is not None:
+            pending.shutdown(wait=True)
+
+
+def _start(fn):
+    """Run fn() in a worker thread; returns the executor, whose ``.future`` holds the result."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    ex = ThreadPoolExecutor(1, thread_name_prefix="headcheck-offset")
+    ex.future = ex.submit(fn)
+    return ex
+
+
+def _align_pairs(tested, reference, ht, applied, pending, prep, *, tolerance_s, max_gap_s, interpolate,
+                 compensate_rate, est):
+    """The pairing part of :func:`align`, for a given applied offset; ``est`` is the offset
+    estimate, or None while ``pending`` (an executor from _start) computes it."""
     tt = tested.t if applied == 0.0 else tested.t - applied  # t - 0.0 == t, bit for bit
     tr = reference.t
     p_t, p_r = prep.period(tt), prep.period(tr)
@@ -778,23 +877,41 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
         ts, hs, tf, hf = tt, ht, tr, reference.heading
     else:
         ts, hs, tf, hf = tr, reference.heading, tt, ht
-    r = _pair_core(ts, hs, tf, hf, slow_is_tested=slow_is_tested, tol=tol, max_gap=max_gap,
-                   interpolate=interpolate, lo=lo, hi=hi, prep=prep)
-    if r["sel"].size == 0:
+    u_ref = prep.unwrap(reference.heading)
+    gs_s, ge_s, _ = prep.gaps(ts, max_gap)
+    comp = bool(compensate_rate and not interpolate)
+    K = kernels.get()
+    P = None
+    if K is not None and not interpolate and tr.size > 1:
+        P = _pairs_fused(K, ts, hs, tf, hf, tr, u_ref, tol=tol, lo=lo, hi=hi, max_gap=max_gap,
+                         slow_is_tested=slow_is_tested, p_r=prep.period(tr), big=prep.gaps(tr, max_gap)[2],
+                         compensate=comp)
+    if P is None:
+        P = _pairs_numpy(ts, hs, tf, hf, tr, reference.heading, u_ref, tol=tol, lo=lo, hi=hi, max_gap=max_gap,
+                         slow_is_tested=slow_is_tested, interpolate=interpolate, p_r=prep.period(tr),
+                         compensate=comp, prep=prep)
+    del u_ref
+    if P["n"] == 0:
         raise InputError(f"{tested.path} vs {reference.path}",
                          f"no sample pairs within tolerance {tol:.4g} s (median periods: tested {p_t:.4g} s, reference {p_r:.4g} s)")
+    gs_f, ge_f, _ = prep.gaps(tf, max_gap)
+    st_s = P["status_s"]
+    _mark_in_gap(st_s, ts, gs_f, ge_f)
     # accounting for the faster channel
-    gs_s, ge_s, _ = prep.gaps(ts, max_gap)
-    st_f = np.full(tf.size, 3, dtype=np.int8)
-    st_f[(tf < lo) | (tf > hi)] = 1
-    st_f[(st_f == 3) & _inside(tf, gs_s, ge_s)] = 2
-    st_f[r["used_f"]] = 0
-    st_s = r["status_s"]
-    cnt_s, cnt_f = _count_status(st_s), _count_status(st_f)
-    used_s, used_f = int(np.count_nonzero(st_s == 0)), int(np.count_nonzero(st_f == 0))
+    if K is not None:
+        used_f, *c = K.status_counts(tf, P["used_f"], lo, hi, gs_s, ge_s)
+        cnt_f = {name: int(v) for name, v in zip(_STATUS.values(), c) if v}
+    else:
+        st_f = np.full(tf.size, 3, dtype=np.int8)
+        st_f[(tf < lo) | (tf > hi)] = 1
+        st_f[(st_f == 3) & _inside(tf, gs_s, ge_s)] = 2
+        st_f[P["used_f"]] = 0
+        cnt_f, used_f = _count_status(st_f), int(np.count_nonzero(st_f == 0))
+        del st_f
+    cnt_s, used_s = _count_status(st_s), int(P["n"])
     names = ("tested", "reference") if slow_is_tested else ("reference", "tested")
     cnt = {names[0]: cnt_s, names[1]: cnt_f}
-    used = {names[0]: used_s, names[1]: used_f}
+    used = {names[0]: used_s, names[1]: int(used_f)}
     rejected = {}
     for name, log in (("tested", tested), ("reference", reference)):
         d = dict(log.rejected)
@@ -811,288 +928,93 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
             gaps.append({"channel": name, "start_s": float(a), "end_s": float(b), "duration_s": float(b - a),
                          "samples_lost": int(max(round((b - a) / p) - 1, 0))})
     gaps.sort(key=lambda g: g["start_s"])
-    tp = r["tp"]
-    segs = _segments(r["tp"] if not slow_is_tested else r["tp"], max_gap,
-                     [(gs_s, ge_s), r["gaps_f"]])
-    # heading rate of the reference at each pair
-    u_ref = prep.unwrap(reference.heading)
-    rate_r = _rate(tr, reference.heading, u_ref)
+    tp = P["tp"]
+    segs = _segments(tp, max_gap, [(gs_s, ge_s), (gs_f, ge_f)])
     prep = None
-    if slow_is_tested:
-        ridx = r["jf"]
-    else:
-        ridx = r["sel"]
-    rate = rate_r[ridx]
-    del rate_r
-    wf = r["wfactor"]
-    factor = float(np.mean(wf)) if wf is not None else None
+    est, est_sd = pending.future.result() if est is None else est
+    sync = None
+    if est is not None:
+        var_s, mean_r2 = P["sync"](est - applied)
+        sync = float(var_s) + float(mean_r2) * (est_sd or 0.0) ** 2
+    n_comp = int(P["n_comp"])
+    return Alignment(
+        t=np.add(tp, 0.0, out=tp), x=P["x"], heading=P["h_ref"], segments=segs, gaps=gaps,
+        method="interp" if interpolate else "nearest", tolerance_s=float(tol),
+        interpolation_variance_factor=P["wfactor"], time_offset_s=est, time_offset_sd_s=est_sd,
+        offset_applied_s=applied, sync_variance=sync, rejected=rejected, used=used,
+        max_gap_s=float(max_gap), slower="tested" if slow_is_tested else "reference",
+        pair_dt_mean_s=P["dt_mean"], pair_dt_max_s=P["dt_max"], rate=P["rate"],
+        rate_compensated=n_comp, rate_uncompensated=int(P["n"] - n_comp) if comp else 0,
+        rate_noise_factor=P["noise_factor"],
+    )
+
+
+def _pairs_fused(K, ts, hs, tf, hf, tr, u_ref, *, tol, lo, hi, max_gap, slow_is_tested, p_r, big, compensate):
+    """Pairs, rates and compensation from the fused kernel (None if ts is not sorted)."""
+    cap = min(ts.size, tf.size)
+    status = np.empty(ts.size, dtype=np.int8)
+    used_f = np.zeros(tf.size, dtype=bool)
+    x, tp, href, rate = (np.empty(cap) for _ in range(4))
+    ok, m, n_comp, noise, dts, dtmax, sv, svv, sr, srr, svr = K.pair_fused(
+        ts, hs, tf, hf, float(tol), float(lo), float(hi), bool(slow_is_tested), tr, u_ref, K.is_uniform(tr),
+        _central_k(p_r), float(max_gap), np.asarray(big, dtype=np.int64), float(p_r), bool(compensate),
+        status, used_f, x, tp, href, rate)
+    if not ok:
+        return None
+
+    def sync(delta):  # var(rate (e - delta), ddof=1) and mean(rate^2) from the sums
+        s1 = sv - delta * sr
+        s2 = svv - 2.0 * delta * svr + delta * delta * srr
+        var = max(s2 - s1 * s1 / m, 0.0) / (m - 1) if m > 1 else 0.0
+        return var, srr / m
+
+    return dict(n=m, status_s=status, used_f=used_f, x=x[:m], tp=tp[:m], h_ref=href[:m], rate=rate[:m],
+                n_comp=n_comp, noise_factor=(noise / n_comp) if n_comp else None, wfactor=None,
+                dt_mean=(dts / m) if m else None, dt_max=dtmax if m else None, sync=sync)
+
+
+def _pairs_numpy(ts, hs, tf, hf, tr, h_ref, u_ref, *, tol, lo, hi, max_gap, slow_is_tested, interpolate, p_r,
+                 compensate, prep):
+    """The numpy path of the pairing (and the only one for interpolation)."""
+    r = _pair_core(ts, hs, tf, hf, slow_is_tested=slow_is_tested, tol=tol, max_gap=max_gap,
+                   interpolate=interpolate, lo=lo, hi=hi, prep=prep)
+    ridx = r["jf"] if slow_is_tested else r["sel"]
     dt = r["dt"]  # t_tested - t_ref of each pair (after the applied offset)
     x = r["x"]
-    n_comp, n_uncomp, noise_factor = 0, 0, None
+    n_comp, noise_factor = 0, None
     e_pair = dt
-    if compensate_rate and not interpolate and dt.size:
-        omega, okc, span = _central_rate(tr, u_ref, max_gap)
-        om, ok, sp = omega[ridx], okc[ridx], span[ridx]
-        del omega, okc, span
+    omega, okc, span = _central_rate(tr, u_ref, max_gap, period=p_r)
+    om, ok, sp = omega[ridx], okc[ridx], span[ridx]
+    del omega, okc, span
+    rate = np.where(ok, om, _rate(tr, h_ref, u_ref)[ridx])
+    if compensate and dt.size:
         corr = np.where(ok, om * dt, 0.0)
         x = _wrap180_owned(np.subtract(x, corr))
         n_comp = int(np.count_nonzero(ok))
-        n_uncomp = int(ok.size - n_comp)
         if n_comp:
             noise_factor = float(np.mean(2.0 * dt[ok] ** 2 / sp[ok] ** 2))
         e_pair = np.where(ok, 0.0, dt)
-    del u_ref
-    sync = None
-    if est is not None:
-        delta = est - applied
-        e = e_pair - delta
-        s = rate * e
-        sync = float(np.var(s, ddof=1) if s.size > 1 else 0.0) + float(np.mean(rate ** 2)) * (est_sd or 0.0) ** 2
-    return Alignment(
-        t=np.add(tp, 0.0, out=tp), x=x, heading=r["h_ref"], segments=segs, gaps=gaps,
-        method="interp" if interpolate else "nearest", tolerance_s=float(tol),
-        interpolation_variance_factor=factor, time_offset_s=est, time_offset_sd_s=est_sd,
-        offset_applied_s=applied, sync_variance=sync, rejected=rejected, used=used,
-        max_gap_s=float(max_gap), slower="tested" if slow_is_tested else "reference",
-        pair_dt_mean_s=float(np.mean(dt)) if dt.size else None,
-        pair_dt_max_s=float(np.max(np.abs(dt))) if dt.size else None, rate=rate,
-        rate_compensated=n_comp, rate_uncompensated=n_uncomp, rate_noise_factor=noise_factor,
-    )
+
+    def sync(delta):
+        s = rate * (e_pair - delta)
+        return (float(np.var(s, ddof=1)) if s.size > 1 else 0.0), float(np.mean(rate ** 2))
+
+    wf = r["wfactor"]
+    return dict(n=int(r["sel"].size), status_s=r["status_s"], used_f=r["used_f"], x=x, tp=r["tp"],
+                h_ref=r["h_ref"], rate=rate, n_comp=n_comp, noise_factor=noise_factor,
+                wfactor=float(np.mean(wf)) if wf is not None else None,
+                dt_mean=float(np.mean(dt)) if dt.size else None,
+                dt_max=float(np.max(np.abs(dt))) if dt.size else None, sync=sync)
+
 
 
 # --------------------------------------------------------------------------- streaming
 
 
-@dataclass(frozen=True)
-class StreamResult:
-    """Moments of x over two logs read chunk by chunk, with the same accounting as align()."""
+def __getattr__(name):
+    # the streaming path lives in headcheck.stream (which imports this module)
+    if name in ("stream_moments", "StreamResult"):
+        from . import stream
 
-    moments: Moments
-    n_segments: int
-    gaps: list
-    method: str
-    tolerance_s: float
-    max_gap_s: float
-    offset_applied_s: float
-    slower: str
-    used: dict
-    rejected: dict
-    interpolation_variance_factor: float | None
-    tested: dict
-    reference: dict
-    peak_buffer: int
-
-    def to_dict(self) -> dict:
-        return {
-            "moments": self.moments.to_dict(),
-            "n_segments": self.n_segments,
-            "gaps": list(self.gaps),
-            "method": self.method,
-            "tolerance_s": _f(self.tolerance_s),
-            "max_gap_s": _f(self.max_gap_s),
-            "offset_applied_s": _f(self.offset_applied_s),
-            "slower": self.slower,
-            "used": dict(self.used),
-            "rejected": {k: dict(v) for k, v in self.rejected.items()},
-            "interpolation_variance_factor": _f(self.interpolation_variance_factor),
-            "tested": self.tested,
-            "reference": self.reference,
-            "peak_buffer": self.peak_buffer,
-        }
-
-    def __repr__(self) -> str:
-        return f"StreamResult({self.moments!r}, segments={self.n_segments}, gaps={len(self.gaps)})"
-
-
-class _Chan:
-    """A buffered channel of a stream."""
-
-    def __init__(self, it, shift):
-        self.it = iter(it)
-        self.shift = shift
-        self.t = np.zeros(0)
-        self.h = np.zeros(0)
-        self.flag = np.zeros(0, dtype=bool)  # used / taken
-        self.done = False
-        self.first = None
-        self.last_seen = None
-        self.gs: list = []
-        self.ge: list = []
-        self.period = None
-
-    def pull(self, max_gap=None):
-        try:
-            t, h = next(self.it)
-        except StopIteration:
-            self.done = True
-            return False
-        t = t - self.shift
-        if self.first is None:
-            self.first = float(t[0])
-            if t.size > 1:
-                self.period = _median_period(t)
-        if max_gap is not None:
-            self._gaps(t, max_gap)
-        self.last_seen = float(t[-1])
-        self.t = np.concatenate([self.t, t])
-        self.h = np.concatenate([self.h, h])
-        self.flag = np.concatenate([self.flag, np.zeros(t.size, dtype=bool)])
-        return True
-
-    def _gaps(self, t, max_gap):
-        tt = t if self.last_seen is None else np.concatenate([[self.last_seen], t])
-        gs, ge, _ = _gap_intervals(tt, max_gap)
-        self.gs.extend(gs.tolist())
-        self.ge.extend(ge.tolist())
-
-    @property
-    def last(self):
-        return self.t[-1] if self.t.size else (self.last_seen if self.last_seen is not None else -np.inf)
-
-    def gap_arrays(self):
-        return np.asarray(self.gs, dtype=float), np.asarray(self.ge, dtype=float)
-
-
-def stream_moments(tested_path, reference_path, *, tolerance_s=None, max_gap_s=None, offset_s=0.0,
-                   interpolate=False, tested_kw=None, reference_kw=None, chunk_bytes=8 << 20) -> StreamResult:
-    """Align two large logs chunk by chunk and accumulate the moments of x.
-
-    Memory does not grow with file length: each channel keeps one chunk plus a tail of
-    ``3 tolerance + 2 max_gap`` seconds carried across chunk boundaries. The pairing rules are
-    those of :func:`align` (same core), so the moments equal the in-memory ones to rounding
-    when the same ``tolerance_s`` and ``max_gap_s`` are used; the defaults are derived from
-    the median periods of the *first chunk* of each file. The offset is applied as given
-    (no estimation in streaming: estimate it with :func:`estimate_offset` on a part).
-    """
-    from .readers import HeadingChunks
-
-    tk = dict(tested_kw or {})
-    rk = dict(reference_kw or {})
-    rt = HeadingChunks(tested_path, chunk_bytes=chunk_bytes, **tk)
-    rr = HeadingChunks(reference_path, chunk_bytes=chunk_bytes, **rk)
-    A = _Chan(rt, float(offset_s))
-    B = _Chan(rr, 0.0)
-    A.pull()
-    B.pull()
-    if A.first is None or B.first is None:
-        raise InputError(f"{tested_path} vs {reference_path}", "a log has no samples")
-    p_t, p_r = A.period or np.nan, B.period or np.nan
-    slow_is_tested = p_t > p_r
-    S, F = (A, B) if slow_is_tested else (B, A)
-    p_fast, p_slow = (p_r, p_t) if slow_is_tested else (p_t, p_r)
-    tol = DEFAULT_TOL_FRACTION * p_fast if tolerance_s is None else float(tolerance_s)
-    max_gap = DEFAULT_GAP_PERIODS * p_slow if max_gap_s is None else float(max_gap_s)
-    # gaps of the first chunks
-    for C in (A, B):
-        C.last_seen = None
-        C._gaps(C.t, max_gap)
-        C.last_seen = float(C.t[-1])
-    guard = 3.0 * tol + 2.0 * max_gap + 1e-9
-    lo = max(A.first, B.first) - tol
-    mom = Moments.empty()
-    cnt_s: dict = {}
-    cnt_f: dict = {}
-    used_s = used_f = 0
-    n_seg = 0
-    last_tp = None
-    wsum = 0.0
-    peak = 0
-
-    def add(d, st):
-        for k, v in _count_status(st).items():
-            d[k] = d.get(k, 0) + v
-
-    def classify_f(tf, flag, hi):
-        st = np.full(tf.size, 3, dtype=np.int8)
-        st[(tf < lo) | (tf > hi)] = 1
-        gs, ge = S.gap_arrays()
-        st[(st == 3) & _inside(tf, gs, ge)] = 2
-        st[flag] = 0
-        return st
-
-    while True:
-        # keep both channels ahead of the cutoff
-        while not (S.done and F.done):
-            need_s = not S.done and (F.done or S.last <= F.last)
-            C = S if need_s else F
-            if C.done:
-                C = F if C is S else S
-            C.pull(max_gap)
-            if (S.done or S.last - guard > (F.last if not F.done else -np.inf)) and \
-               (F.done or F.last - guard > (S.last if not S.done else -np.inf)):
-                break
-            if (not S.done and not F.done and min(S.last, F.last) - guard > (S.t[0] if S.t.size else np.inf)):
-                break
-        final = S.done and F.done
-        lasts = [C.last for C in (S, F) if not C.done]
-        cutoff = np.inf if final else min(lasts) - guard
-        hi = np.inf
-        for C, O in ((S, F), (F, S)):
-            if C.done and (O.done or O.last_seen >= C.last_seen):
-                hi = min(hi, C.last_seen + tol)
-        peak = max(peak, S.t.size + F.t.size)
-        if S.t.size:
-            r = _pair_core(S.t, S.h, F.t, F.h, slow_is_tested=slow_is_tested, tol=tol, max_gap=max_gap,
-                           interpolate=interpolate, lo=lo, hi=hi, taken_f=None if interpolate else F.flag)
-            fin_s = S.t < cutoff
-            pm = fin_s[r["sel"]]
-            x = r["x"][pm]
-            jf = r["jf"][pm]
-            if interpolate:
-                F.flag[jf] = True
-                ff = r["ff"][pm]
-                F.flag[jf[ff > 0] + 1] = True
-                wsum += float(np.sum(r["wfactor"][pm]))
-            else:
-                F.flag[jf] = True
-            mom = mom.merge(Moments.from_array(x))
-            tp = r["tp"][pm]
-            if tp.size:
-                gsa, gea = S.gap_arrays()
-                gfa, gfe = F.gap_arrays()
-                tpp = tp if last_tp is None else np.concatenate([[last_tp], tp])
-                segs = _segments(tpp, max_gap, [(gsa, gea), (gfa, gfe)])
-                n_seg += len(segs) - (0 if last_tp is None else 1)
-                last_tp = float(tp[-1])
-            st = r["status_s"][fin_s]
-            used_s += int(np.count_nonzero(st == 0))
-            add(cnt_s, st)
-            keep = ~fin_s
-            S.t, S.h, S.flag = S.t[keep], S.h[keep], S.flag[keep]
-        # drop faster samples no longer needed (keep one before the window for gap detection)
-        if final:
-            k = F.t.size
-        else:
-            k = max(int(np.searchsorted(F.t, cutoff - guard)) - 1, 0)
-        if k:
-            st = classify_f(F.t[:k], F.flag[:k], hi)
-            used_f += int(np.count_nonzero(st == 0))
-            add(cnt_f, st)
-            F.t, F.h, F.flag = F.t[k:], F.h[k:], F.flag[k:]
-        if final:
-            break
-    names = ("tested", "reference") if slow_is_tested else ("reference", "tested")
-    sum_t, sum_r = rt.summary(), rr.summary()
-    rejected = {}
-    for name, summ, cnt in (("tested", sum_t, None), ("reference", sum_r, None)):
-        d = dict(summ.rejected)
-        for k2, v in (cnt_s if names[0] == name else cnt_f).items():
-            d[k2] = d.get(k2, 0) + v
-        rejected[name] = d
-    used = {names[0]: used_s, names[1]: used_f}
-    hi = min(S.last_seen, F.last_seen) + tol
-    gaps = []
-    for name, C, p in (("tested", A, p_t), ("reference", B, p_r)):
-        for a, b in zip(C.gs, C.ge):
-            if b < lo or a > hi:
-                continue
-            gaps.append({"channel": name, "start_s": float(a), "end_s": float(b), "duration_s": float(b - a),
-                         "samples_lost": int(max(round((b - a) / p) - 1, 0))})
-    gaps.sort(key=lambda g: g["start_s"])
-    if mom.n == 0:
-        raise InputError(f"{tested_path} vs {reference_path}", "no sample pairs (no time overlap or no match within tolerance)")
-    return StreamResult(moments=mom, n_segments=n_seg, gaps=gaps, method="interp" if interpolate else "nearest",
-                        tolerance_s=tol, max_gap_s=max_gap, offset_applied_s=float(offset_s),
-                        slower="tested" if slow_is_tested else "reference", used=used, rejected=rejected,
-                        interpolation_variance_factor=(wsum / mom.n) if interpolate else None,
-                        tested=sum_t.to_dict(), reference=sum_r.to_dict(), peak_buffer=peak)
+        return getattr(stream, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -28,7 +28,6 @@ from __future__ import annotations
 import math
 import warnings as _warnings
 from dataclasses import dataclass, field, fields
-from typing import Sequence
 
 import numpy as np
 
@@ -1200,7 +1199,6 @@ def error_law(x, *, sigma_ref, reference_law="normal", segments=None, alpha=0.01
     >>> error_law(x, sigma_ref=0.5).recommended_model
     '2a'
     """
-    from scipy import stats
 
     from .models import LAW_KURTOSIS
 

@@ -41,6 +41,7 @@ from typing import Iterator
 import numpy as np
 
 from .angles import to_deg, unit_factor, wrap180, wrap360
+from . import kernels
 from .errors import InputError
 
 #: How many offending line numbers are kept per reason.
@@ -1466,6 +1467,24 @@ def _fixed_csv_rows(data, sep, names, columns):
             lim[c] = 10
         lay[name] = (cols, ly[1], ly[2])
         c0 += len(fb) + 1
+    K = kernels.get()
+    if K is not None:
+        F = len(columns)
+        cols2 = np.zeros((F, 16), dtype=np.int64)
+        ncols = np.zeros(F, dtype=np.int64)
+        for f, c in enumerate(columns):
+            ncols[f] = len(lay[c][0])
+            cols2[f, :ncols[f]] = lay[c][0]
+        pw = np.array([_POW10[lay[c][1]] for c in columns])
+        neg = np.array([lay[c][2] for c in columns], dtype=bool)
+        lit_c = np.flatnonzero(lim == 1)
+        decoded = np.concatenate([lay[c][0] for c in columns])  # digits checked while decoded
+        dig_c = np.setdiff1d(np.flatnonzero(lim == 10), decoded)
+        out2 = np.empty((F, n))
+        if not kernels.split_rows(K.fixed_rows_decode, n, data, P, lit_c, tm[lit_c], dig_c,
+                                  cols2, ncols, pw, neg, out2):
+            return None
+        return _NumFrame({c: out2[f] for f, c in enumerate(columns)})
     M = data.reshape(n, P)
     out = {c: np.empty(n) for c in columns}
     B = 1 << 15  # rows per block: the column reads stay in cache

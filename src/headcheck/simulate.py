@@ -169,7 +169,6 @@ def simulate_cell(k: float, eps_ref: float, n: int, repetitions: int = 20, *, fa
     """
     sr = 1.0 / k
     sr2 = sr * sr
-    dx = 1.0 + sr2
     s2_acc, d_acc = [], []
     red_p = red_n = 0
     if fast:
