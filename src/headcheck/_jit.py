@@ -60,9 +60,11 @@ def wrap180_inplace(d):
 
 
 @njit(**_OPT)
-def interp_sorted(q, xp, fp):
+def interp_sorted(q, xp, fp, circular):
     """``np.interp(q, xp, fp)`` for non-decreasing q (increasing xp): a merge instead of a
-    binary search per point; numpy's formula (slope (x - xp[j]) + fp[j], fp[j] at a knot)."""
+    binary search per point; numpy's formula (slope (x - xp[j]) + fp[j], fp[j] at a knot).
+    ``circular``: fp are headings (deg) and each step fp[j+1] - fp[j] is taken on the short
+    arc, which equals interpolating the unwrapped fp up to a multiple of 360."""
     m, n = q.size, xp.size
     out = np.empty(m)
     j = 0
@@ -102,7 +104,10 @@ def interp_sorted(q, xp, fp):
         if x == xp[j]:
             out[i] = fp[j]
         else:
-            slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+            df = fp[j + 1] - fp[j]
+            if circular:
+                df = _w180(df)
+            slope = df / (xp[j + 1] - xp[j])
             out[i] = slope * (x - xp[j]) + fp[j]
     return out
 
@@ -124,9 +129,10 @@ def median_step(t):
     lo, hi = samp[S // 2 - 100], samp[S // 2 + 100]  # +-3 sd of the sample median's rank
     nlo = nband = 0
     D = 16  # the band's distinct values, while there are at most D of them (regular stamps)
-    vals = np.empty(D)
+    vals = np.full(D, np.nan)
     cnts = np.zeros(D, dtype=np.int64)
     nd = 0
+    last = 0
     for j in range(m):
         d = t[j + 1] - t[j]
         if d != d:
@@ -136,14 +142,19 @@ def median_step(t):
         elif d <= hi:
             nband += 1
             if nd <= D:
+                if vals[last] == d:  # the common case: the same step as the last band value
+                    cnts[last] += 1
+                    continue
                 q = 0
                 while q < nd and vals[q] != d:
                     q += 1
                 if q < nd:
                     cnts[q] += 1
+                    last = q
                 elif nd < D:
                     vals[nd] = d
                     cnts[nd] = 1
+                    last = nd
                     nd += 1
                 else:
                     nd = D + 1  # too many: select below
@@ -518,3 +529,45 @@ def pair_fused(ts, hs, tf, hf, tol, lo, hi, slow_is_tested, tr, ur, uniform, k, 
         if p >= 0:
             pend_i, pend_p, pend_d = i, p, d
     return True, m, n_comp, noise, dts, dtmax, sv, svv, sr, srr, svr
+
+
+@njit(**_OPT)
+def central_moments(x):
+    """(mean, M2, M3, M4) of x by two passes (stats.Moments.from_array), each summed in blocks
+    of 1024 whose partial sums are added up (error ~ (1024 + n / 1024) eps, like numpy's
+    pairwise sum, not n eps)."""
+    n = x.size
+    B = 1024
+    tot = 0.0
+    for a in range(0, n, B):
+        s = 0.0
+        for i in range(a, min(a + B, n)):
+            s += x[i]
+        tot += s
+    mean = tot / n
+    m2 = m3 = m4 = 0.0
+    for a in range(0, n, B):
+        s2 = s3 = s4 = 0.0
+        for i in range(a, min(a + B, n)):
+            d = x[i] - mean
+            d2 = d * d
+            s2 += d2
+            s3 += d2 * d
+            s4 += d2 * d2
+        m2 += s2
+        m3 += s3
+        m4 += s4
+    return mean, m2, m3, m4
+
+
+@njit(**_OPT)
+def strictly_increasing(t):
+    """``bool(np.all(t[1:] > t[:-1]))`` (blocks of 4096 steps)."""
+    n = t.size
+    for a in range(1, n, 4096):
+        c = 0
+        for i in range(a, min(a + 4096, n)):
+            c += not (t[i] > t[i - 1])
+        if c:
+            return False
+    return True

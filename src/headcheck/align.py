@@ -284,17 +284,39 @@ def _dot(a, b) -> float:
 
 
 class _Prep:
-    """Derived arrays of one align() call (median period, gaps, unwrap), by array identity."""
+    """Derived arrays of one align() call (median period, gaps, unwrap), by array identity.
+
+    Shared by the pairing and the offset thread: the first to ask for a value computes it,
+    the other waits for it (each value is computed once)."""
 
     def __init__(self):
+        import threading
+
         self._d: dict = {}
+        self._lock = threading.Lock()
 
     def _get(self, key, a, fn):
-        v = self._d.get((key, id(a)))
-        if v is None or v[0] is not a:
-            v = (a, fn())
-            self._d[(key, id(a))] = v
-        return v[1]
+        import threading
+
+        k = (key, id(a))
+        with self._lock:
+            e = self._d.get(k)
+            mine = e is None or e["a"] is not a
+            if mine:
+                e = self._d[k] = {"a": a, "done": threading.Event()}
+        if mine:
+            try:
+                e["value"] = fn()
+            except BaseException as exc:
+                e["error"] = exc
+                raise
+            finally:
+                e["done"].set()
+        else:
+            e["done"].wait()
+            if "error" in e:
+                raise e["error"]
+        return e["value"]
 
     def period(self, t):
         return self._get("period", t, lambda: _median_period(t))
@@ -531,18 +553,27 @@ def _gradient(f, x):
 # --------------------------------------------------------------------------- offset
 
 
-def _interp(q, t, u):
-    """np.interp(q, t, u); a merge kernel when q is non-decreasing (the grids here)."""
+def _interp(q, t, u, circular=False):
+    """np.interp(q, t, u) (a merge kernel when q is non-decreasing, as the grids here);
+    ``circular``: u are raw headings, interpolated on the short arc (kernel only: the result
+    equals interpolating the unwrapped headings up to a multiple of 360)."""
     K = kernels.get()
     if K is not None and q.size and t.size and (q.size < 2 or bool(q[-1] >= q[0])):
         q = np.asarray(q, dtype=float)
         if q.size < 2 or bool((q[1:] >= q[:-1]).all()):
-            return K.interp_sorted(q, np.asarray(t, dtype=float), np.asarray(u, dtype=float))
+            return K.interp_sorted(q, np.asarray(t, dtype=float), np.asarray(u, dtype=float), circular)
+    if circular:
+        return np.interp(q, t, _unwrap360(u))
     return np.interp(q, t, u)
 
 
 def _grid_series(t, h, grid, u=None):
     return _interp(grid, t, _unwrap360(h) if u is None else u)
+
+
+#: Largest number of grid points of the offset estimate (a 12 h log at 50 Hz: a 0.33 s grid;
+#: the estimate's sd there is ~2e-5 s, far below any stamp resolution).
+_OFFSET_GRID = 1 << 17
 
 
 def _offset_core(tt, ht, tr, hr, max_offset_s, blocks=8, prep=None):
@@ -553,12 +584,17 @@ def _offset_core(tt, ht, tr, hr, max_offset_s, blocks=8, prep=None):
     if not (g > 0) or hi - lo < 8 * g:
         raise ValueError("overlap too short to estimate a clock offset")
     n = int((hi - lo) / g)
-    if n > (1 << 18):  # a coarser grid is enough: the regression steps refine below the step
-        g = (hi - lo) / (1 << 18)
-        n = 1 << 18
+    if n > _OFFSET_GRID:  # a coarser grid is enough: the regression steps refine below the step
+        g = (hi - lo) / _OFFSET_GRID
+        n = _OFFSET_GRID
     grid = lo + g * np.arange(n)
-    ut_full = _unwrap360(ht)  # tested: needed only here (not cached)
-    ut = _grid_series(tt, ht, grid, ut_full)
+    # the tested channel on the short arc (no unwrapped copy of it: the kernel path), or
+    # unwrapped once (numpy)
+    circ = kernels.get() is not None
+    ut_full = ht if circ else _unwrap360(ht)
+    ut = _interp(grid, tt, ut_full, circular=True) if circ else _interp(grid, tt, ut_full)
+    if circ:
+        ut = _unwrap360(ut)
     ur = _grid_series(tr, hr, grid, prep.unwrap(hr))
     rt = np.diff(ut) / g
     rr = np.diff(ur) / g
@@ -598,7 +634,10 @@ def _offset_core(tt, ht, tr, hr, max_offset_s, blocks=8, prep=None):
     base_ok = np.concatenate([mask, [False]]) & np.isfinite(rc)
 
     def setup(dd):
-        xg = _interp(grid + dd, tt, ut_full) - ur
+        xg = _interp(grid + dd, tt, ut_full, circular=True) if circ else _interp(grid + dd, tt, ut_full)
+        xg -= ur
+        if circ:
+            xg = _wrap180_owned(xg)
         ok = base_ok & (grid + dd >= tt[0]) & (grid + dd <= tt[-1])
         ok &= ~_inside(grid + dd, gap_t[0] - g, gap_t[1] + g)
         return xg, np.flatnonzero(ok)
@@ -623,7 +662,7 @@ def _offset_core(tt, ht, tr, hr, max_offset_s, blocks=8, prep=None):
             raise ValueError("no heading motion to correlate")
         d_x = d  # the offset at which xg was taken
         d = d + eps
-        if abs(eps) < 1e-6 * g:
+        if abs(eps) < 1e-5 * g:
             converged = True
             break
     if not converged:
@@ -831,11 +870,9 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
         applied = float(est)
     else:
         applied = 0.0 if offset == "none" else float(offset)
-        p_t0, p_r0 = prep.period(tested.t), prep.period(reference.t)
+        pending = _start(estimate)  # it begins with the tested channel's period ...
+        prep.period(reference.t)  # ... while this thread takes the reference's
         prep.unwrap(reference.heading)
-        for t in (tested.t, reference.t):
-            prep.gaps(t, 3.0 * max(p_t0, p_r0))
-        pending = _start(estimate)
     try:
         return _align_pairs(tested, reference, ht, applied, pending, prep, tolerance_s=tolerance_s,
                             max_gap_s=max_gap_s, interpolate=interpolate, compensate_rate=compensate_rate,

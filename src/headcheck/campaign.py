@@ -515,16 +515,20 @@ def _noop(stage, fraction=None):
     return None
 
 
-def _read_log(f: FileSpec, cache: dict | None):
+def _read_logs(files: list, cache: dict | None) -> list:
+    """The logs of several FileSpecs, read together (readers.read_many), through the cache."""
     from . import readers
 
-    key = (str(f.path), tuple(sorted(f.reader_kwargs().items(), key=lambda kv: kv[0])))
-    if cache is not None and key in cache:
-        return cache[key]
-    log = readers.read_heading(f.path, **f.reader_kwargs())
-    if cache is not None:
-        cache[key] = log
-    return log
+    keys = [(str(f.path), tuple(sorted(f.reader_kwargs().items(), key=lambda kv: kv[0]))) for f in files]
+    todo = [i for i, k in enumerate(keys) if cache is None or k not in cache]
+    todo = list(dict((keys[i], i) for i in todo).values())  # a file named twice is read once
+    got = dict(zip(todo, readers.read_many([(files[i].path, files[i].reader_kwargs()) for i in todo])))
+    out = {}
+    for i in todo:
+        out[keys[i]] = got[i]
+        if cache is not None:
+            cache[keys[i]] = got[i]
+    return [out[k] if k in out else cache[k] for k in keys]
 
 
 def _read_run(spec: RunSpec, cfg: CampaignConfig, progress, cache=None):
@@ -539,10 +543,8 @@ def _read_run(spec: RunSpec, cfg: CampaignConfig, progress, cache=None):
         t = np.asarray(dl.t, dtype=float) if dl.t is not None else np.arange(x.size, dtype=float)
         segments = [(0, x.size)]
         return t, x, segments, None, {"difference": dict(dl.rejected)}, dl.t is None
-    progress(f"{spec.name}: reading tested log")
-    tl = _read_log(spec.tested, cache)
-    progress(f"{spec.name}: reading reference log")
-    rl = _read_log(spec.reference, cache)
+    progress(f"{spec.name}: reading tested and reference logs")
+    tl, rl = _read_logs([spec.tested, spec.reference], cache)
     progress(f"{spec.name}: aligning")
     kw = dict(cfg.align)
     corr = kw.pop("correction", None)
@@ -647,10 +649,8 @@ def analyze_hat(spec: RunSpec, cfg: CampaignConfig, progress=_noop, cache=None) 
     from .angles import wrap180
 
     names = [c.name for c in spec.channels]
-    logs = []
-    for c in spec.channels:
-        progress(f"{spec.name}: reading {c.name}")
-        logs.append(_read_log(c.file, cache))
+    progress(f"{spec.name}: reading {', '.join(names)}")
+    logs = _read_logs([c.file for c in spec.channels], cache)
     base_i = int(np.argmax([np.median(np.diff(lg.t)) if lg.t.size > 1 else 0.0 for lg in logs]))
     offsets = {}
     mode = cfg.align.get("offset", "none")

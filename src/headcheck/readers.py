@@ -150,7 +150,10 @@ class DifferenceLog:
 def _wrap360(h, inplace=False):
     """wrap360 of a float64 array; values already in [0, 360) only lose a negative zero."""
     h = np.asarray(h, dtype=np.float64)
-    if h.size and h.min() >= 0.0 and h.max() < 360.0:
+    lo = h.min() if h.size else 0.0
+    if h.size and lo >= 0.0 and h.max() < 360.0:  # (False if a NaN is there)
+        if h.flags.writeable and h.ndim == 1 and (lo != 0.0 or not np.signbit(h[h == 0.0]).any()):
+            return h  # no -0.0 (it would equal the minimum, 0): remainder(x, 360) == x, bit for bit
         # remainder(x, 360) == x here, and -0.0 becomes 0.0 as with remainder
         return np.add(h, 0.0, out=h) if inplace else h + 0.0
     return wrap360(h)
@@ -1071,7 +1074,9 @@ def _order_repair(t: np.ndarray, ln: np.ndarray, tally: _Tally, prev_max: float 
     """Drop duplicate and backward stamps (relative to the running maximum); return keep mask."""
     if t.size == 0:
         return np.ones(0, dtype=bool), prev_max
-    if t[0] > prev_max and (t.size == 1 or bool(np.all(t[1:] > t[:-1]))):
+    K = kernels.get() if t.ndim == 1 and t.dtype == np.float64 else None
+    if t[0] > prev_max and (t.size == 1 or (bool(K.strictly_increasing(t)) if K is not None
+                                             else bool(np.all(t[1:] > t[:-1])))):
         return np.ones(t.size, dtype=bool), float(t[-1])  # strictly increasing: nothing to drop
     m = np.maximum.accumulate(np.concatenate([[prev_max], t]))
     pm = m[:-1]
@@ -1412,6 +1417,19 @@ def _dec_signed_layout(b: bytes):
     return cols, len(fp), neg
 
 
+def _map_file(path) -> np.ndarray:
+    """The bytes of a file as a read-only uint8 array: a private, pre-faulted memory map where
+    the platform has one (no copy out of the page cache), else a read into memory."""
+    import mmap
+
+    populate = getattr(mmap, "MAP_POPULATE", None)
+    if populate is None or os.name != "posix":
+        return np.fromfile(path, dtype=np.uint8)
+    with open(path, "rb") as f:
+        m = mmap.mmap(f.fileno(), 0, flags=mmap.MAP_PRIVATE | populate, prot=mmap.PROT_READ)
+    return np.frombuffer(m, dtype=np.uint8)
+
+
 def _fixed_csv(path, sep, skip, names, columns):
     """Numeric CSV with one fixed layout on every data line, parsed at fixed columns.
 
@@ -1421,7 +1439,7 @@ def _fixed_csv(path, sep, skip, names, columns):
     size = os.path.getsize(path)
     if size < (1 << 16) or len(sep) != 1:
         return None
-    raw = np.fromfile(path, dtype=np.uint8)
+    raw = _map_file(path)
     pos = 0
     for _ in range(skip + 1):
         k = int(np.argmax(raw[pos:pos + (1 << 16)] == 10)) if pos < raw.size else -1
@@ -1447,7 +1465,8 @@ def _fixed_csv_rows(data, sep, names, columns):
     if data[first_nl] != 10 or P < 4 or data.size % P:
         return None
     n = data.size // P
-    if not np.all(data[P - 1::P] == 10):  # a newline elsewhere fails the row match below
+    K = kernels.get()
+    if K is None and not np.all(data[P - 1::P] == 10):  # a newline elsewhere fails the row match below
         return None
     line = data[:P - 1].tobytes()
     fields = line.split(sep.encode())
@@ -1467,8 +1486,7 @@ def _fixed_csv_rows(data, sep, names, columns):
             lim[c] = 10
         lay[name] = (cols, ly[1], ly[2])
         c0 += len(fb) + 1
-    K = kernels.get()
-    if K is not None:
+    if K is not None:  # the template's last column is the newline: checked by the kernel
         F = len(columns)
         cols2 = np.zeros((F, 16), dtype=np.int64)
         ncols = np.zeros(F, dtype=np.int64)
@@ -1507,10 +1525,11 @@ def _column_values(df, name, kind):
     import polars as pl
 
     if isinstance(df, _NumFrame):  # the Float64, no-null branches below, on numpy columns
-        v = df.data[name]
+        v = df.data[name]  # decoded from digits: always finite
+        no = np.zeros(v.size, dtype=bool)
         if kind == "time":
-            return v, np.isfinite(v), np.zeros(v.size, dtype=bool), "seconds"
-        return v, np.zeros(v.size, dtype=bool), np.isnan(v)
+            return v, np.ones(v.size, dtype=bool), no, "seconds"
+        return v, no, no
     s = df.get_column(name)
     dt = s.dtype
     if kind == "time":
@@ -1549,7 +1568,8 @@ def _table_rows(df, lineno, tname, hname, unit, tally):
     if tname is not None and not empty.any():
         # common case first: every heading in range (so not empty, NaN or inf) and every time
         # valid give reason 0 everywhere, as the general rules below would
-        if bool(np.all((h >= -180.0) & (h <= 360.0))):
+        # min / max are NaN if a NaN is there, and the test fails as the elementwise one would
+        if h.size and bool(np.min(h) >= -180.0) and bool(np.max(h) <= 360.0):
             t, tok, tempty, basis = _column_values(df, tname, "time")
             if bool(tok.all()):
                 return t, h, np.ones(nrows, dtype=bool), basis
@@ -1697,6 +1717,26 @@ def detect_format(path) -> str:
     lines = [ln for ln in head.split(b"\n")[:50] if ln.strip()]
     nmea = sum(1 for ln in lines if b"$" in ln and (b"*" in ln or b"," in ln.split(b"$", 1)[1]))
     return "nmea" if nmea * 2 >= len(lines) and nmea > 0 else "csv"
+
+
+def read_many(items) -> list:
+    """Read several heading logs at once: ``items`` is a list of ``(path, kwargs)`` for
+    :func:`read_heading`; returns the logs in the same order.
+
+    The files are read on two threads (the parsers release the GIL), which on a two-core
+    laptop hides most of the smaller file's time behind the larger one's. If a read fails,
+    the error of the first failing item (in list order) is raised after all have finished.
+    """
+    items = [(p, dict(kw or {})) for p, kw in items]
+    if len(items) <= 1:
+        return [read_heading(p, **kw) for p, kw in items]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(min(2, len(items)), thread_name_prefix="headcheck-read") as ex:
+        futs = [ex.submit(read_heading, p, **kw) for p, kw in items]
+        for f in futs:
+            f.exception()  # wait for all
+    return [f.result() for f in futs]
 
 
 def read_heading(path, *, format="auto", time_column=None, heading_column=None, unit="deg",
