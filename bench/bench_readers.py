@@ -132,15 +132,46 @@ def timed(fn, *a, **k):
 
 
 def headcheck_pair(tested, ref):
+    """What `headcheck analyze` does with a run's two logs: read both (readers.read_many, as
+    campaign does), align with the defaults (offset estimated, stamps rate-compensated),
+    moments. Also the tested file alone, for the parser comparison."""
     from headcheck.align import align
-    from headcheck.readers import read_heading
+    from headcheck.readers import read_heading, read_many
 
-    a, ta = timed(read_heading, tested)
-    b, tb = timed(read_heading, ref)
+    _, ta = timed(read_heading, tested)
+    (a, b), tr = timed(read_many, [(tested, {}), (ref, {})])
     al, tal = timed(align, a, b)
     m, tm = timed(al.moments)
-    return {"read_tested_s": ta, "read_reference_s": tb, "align_s": tal, "moments_s": tm,
-            "total_s": ta + tb + tal + tm, "n": m.n, "mean": m.mean, "sd": m.var ** 0.5}
+    return {"read_tested_s": ta, "read_pair_s": tr, "align_s": tal, "moments_s": tm,
+            "total_s": tr + tal + tm, "n": m.n, "mean": m.mean, "sd": m.var ** 0.5,
+            "time_offset_s": al.time_offset_s, "rate_compensated": al.rate_compensated}
+
+
+def best_of(fn, *a, repeat=3):
+    """The run with the smallest total of `repeat` runs (the machine's noise only adds)."""
+    runs = [fn(*a) for _ in range(repeat)]
+    return min(runs, key=lambda r: r["total_s"])
+
+
+COLD = r"""
+import sys, time
+t0 = time.perf_counter()
+from headcheck.readers import read_many
+from headcheck.align import align
+t1 = time.perf_counter()
+a, b = read_many([(sys.argv[1], {}), (sys.argv[2], {})]); al = align(a, b); al.moments()
+t2 = time.perf_counter()
+a, b = read_many([(sys.argv[1], {}), (sys.argv[2], {})]); al = align(a, b); al.moments()
+t3 = time.perf_counter()
+print(t1 - t0, t2 - t1, t3 - t2)
+"""
+
+
+def cold_start(tested, ref):
+    """A fresh process: imports, first pair (numba import + cached kernels loaded), second pair."""
+    out = subprocess.run([sys.executable, "-c", COLD, str(tested), str(ref)], capture_output=True, text=True, check=True)
+    imp, first, second = map(float, out.stdout.split())
+    return {"imports_s": imp, "first_pair_s": first, "second_pair_s": second, "first_call_overhead_s": first - second}
 
 
 def naive_pair(tested_csv, ref_csv):
@@ -223,9 +254,12 @@ def main(argv=None):
     import headcheck.align  # noqa: F401
 
     res = {"hours": hours, "tested_lines": nt}
-    res["headcheck_nmea"] = headcheck_pair(p["nmea"], p["ref"])
-    res["headcheck_csv"] = headcheck_pair(p["csv"], p["ref"])
-    res["naive_pandas"] = naive_pair(p["csv"], p["ref"])
+    res["cold_start"] = cold_start(p["csv"], p["ref"])
+    headcheck_pair(p["csv"], p["ref"])  # loads the compiled kernels (the cold-start line says what that costs)
+    naive_pair(p["csv"], p["ref"])  # and pandas' first-call work
+    res["headcheck_nmea"] = best_of(headcheck_pair, p["nmea"], p["ref"])
+    res["headcheck_csv"] = best_of(headcheck_pair, p["csv"], p["ref"])
+    res["naive_pandas"] = best_of(naive_pair, p["csv"], p["ref"])
     k = min(args.pynmea2_lines, nt)
     per_line = pynmea2_rate(p["nmea"], k)
     res["pynmea2"] = {"lines_timed": k, "s_per_line": per_line, "extrapolated_s": per_line * nt}
@@ -244,9 +278,15 @@ def main(argv=None):
     (OUT / "bench_readers.json").write_text(json.dumps(res, indent=2))
 
     h, c, nv = res["headcheck_nmea"], res["headcheck_csv"], res["naive_pandas"]
-    print(f"headcheck NMEA pair: read tested {h['read_tested_s']:.2f} s, reference {h['read_reference_s']:.2f} s, "
-          f"align {h['align_s']:.2f} s, total {h['total_s']:.2f} s; n={h['n']} mean={h['mean']:.4f} sd={h['sd']:.4f}")
-    print(f"headcheck CSV pair:  total {c['total_s']:.2f} s; n={c['n']} mean={c['mean']:.4f} sd={c['sd']:.4f}")
+    print("timings: best of 3 runs each, kernels loaded and pandas warmed before timing")
+    for name, h in (("NMEA", res["headcheck_nmea"]), ("CSV", res["headcheck_csv"])):
+        print(f"headcheck {name} pair: read tested alone {h['read_tested_s']:.3f} s; read both {h['read_pair_s']:.3f} s, "
+              f"align {h['align_s']:.3f} s, moments {h['moments_s']:.3f} s, total {h['total_s']:.3f} s; "
+              f"n={h['n']} mean={h['mean']:.4f} sd={h['sd']:.4f} offset={h['time_offset_s']:.2e} s")
+    cs = res["cold_start"]
+    print(f"cold start (fresh process, CSV pair): imports {cs['imports_s']:.2f} s, first pair {cs['first_pair_s']:.2f} s, "
+          f"second {cs['second_pair_s']:.2f} s: {cs['first_call_overhead_s']:.2f} s once per process "
+          f"(numba import, cached kernels loaded)")
     print(f"naive pandas+interp: total {nv['total_s']:.2f} s; mean={nv['mean']:.4f} sd={nv['sd']:.4f} "
           f"({nv['outliers_gt_10deg']} |x| > 10 deg: wrong across north)")
     print(f"pynmea2: {res['pynmea2']['s_per_line'] * 1e6:.1f} us/line on {k} lines, extrapolated "

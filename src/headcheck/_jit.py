@@ -431,13 +431,13 @@ def _step_in(big, a, b):
 
 @njit(**_OPT)
 def pair_fused(ts, hs, tf, hf, tol, lo, hi, slow_is_tested, tr, ur, uniform, k, max_gap, big, h,
-               compensate, status, used_f, x, tp, href, rate):
+               compensate, status, used_f, x, tp, href):
     """align()'s nearest pairing, accounting, reference rates and stamp-mismatch compensation
     in one pass over increasing ts (the numpy path: _nearest + _pair_core + _central_rate,
     else _rate, + compensation). A faster sample claimed by several slower ones is held
     back until the next claimant of another sample shows which one wins.
 
-    Fills status (0 used, 1 outside, 3 unpaired), used_f and, per pair, x, tp, href, rate;
+    Fills status (0 used, 1 outside, 3 unpaired), used_f and, per pair, x, tp, href;
     returns (ok, m pairs, compensated, sum 2 dt^2/span^2, sum dt, max |dt|, and for the sync
     share with v = rate e (e: the uncompensated mismatch) the sums of v, v^2, rate, rate^2,
     v rate); ok is False, nothing written, unless ts is non-decreasing."""
@@ -506,7 +506,6 @@ def pair_fused(ts, hs, tf, hf, tol, lo, hi, slow_is_tested, tr, ur, uniform, k, 
                     om = (ur[ri + k] - ur[ri - k]) / dtw
                     span = dtw
             g = om if okc else _gradient_at(tr, ur, ri, uniform)
-            rate[m] = g
             e = dt
             if compensate:
                 xv = _w180(xv - (om * dt if okc else 0.0))

@@ -58,7 +58,7 @@ DEFAULT_MAX_OFFSET_S = 10.0
 def _median_period(t) -> float:
     if len(t) <= 1:
         return float("nan")
-    K = kernels.get()
+    K = kernels.get(len(t))
     if K is not None and isinstance(t, np.ndarray) and t.dtype == np.float64 and t.ndim == 1:
         ok, v = K.median_step(t)
         if ok:
@@ -96,7 +96,6 @@ class Alignment:
     slower: str = "reference"
     pair_dt_mean_s: float | None = None
     pair_dt_max_s: float | None = None
-    rate: np.ndarray | None = None
     rate_compensated: int = 0
     rate_uncompensated: int = 0
     rate_noise_factor: float | None = None
@@ -221,7 +220,7 @@ def _unwrap360(h):
     p = np.asarray(h, dtype=float)
     if p.ndim != 1 or p.size < 2:
         return np.unwrap(p, period=360.0)
-    K = kernels.get()
+    K = kernels.get(p.size)
     if K is not None:
         return K.unwrap360(p)
     n = p.size
@@ -264,7 +263,7 @@ def _wrap180_owned(d):
     For |d| < 360, remainder(d, 360) is d + 360 (rounded) for d < 0 and d (-0.0 -> 0.0)
     otherwise, so no fmod is needed; anything else goes to wrap180."""
     d = np.asarray(d, dtype=float)
-    K = kernels.get()
+    K = kernels.get(d.size)
     if K is not None and d.ndim == 1 and d.flags.writeable and d.flags.c_contiguous:
         return K.wrap180_inplace(d)
     if d.ndim != 1 or not d.size or not (np.abs(d).max() < 360.0):
@@ -334,7 +333,7 @@ class _Prep:
 def _gap_intervals(t, max_gap):
     """(start_time, end_time, index_before) of steps longer than max_gap."""
     t = np.asarray(t)
-    K = kernels.get()
+    K = kernels.get(t.size)
     if K is not None and t.ndim == 1 and t.dtype == np.float64 and t.size > 1:
         i = K.gap_steps(t, float(max_gap))
     elif t.ndim != 1 or t.size <= _BLOCK:
@@ -365,7 +364,7 @@ def _nearest(ts, tf, tol, taken=None):
     """
     n = ts.size
     ity = np.int32 if tf.size < (1 << 31) - 1 else np.int64  # indices: half the memory
-    K = kernels.get()
+    K = kernels.get(n + tf.size)
     if K is not None and n and tf.size:
         out = np.empty(n, dtype=np.int64)
         tk = taken if taken is not None else np.zeros(1, dtype=bool)
@@ -443,7 +442,7 @@ def _segments(tp, max_gap, gap_lists):
     n = tp.size
     if n == 0:
         return []
-    K = kernels.get()
+    K = kernels.get(n)
     if K is not None and len(gap_lists) <= 2:
         e = np.zeros(0)
         gl = [(np.asarray(gs, dtype=float), np.asarray(ge, dtype=float)) for gs, ge in gap_lists] + [(e, e)] * 2
@@ -557,7 +556,7 @@ def _interp(q, t, u, circular=False):
     """np.interp(q, t, u) (a merge kernel when q is non-decreasing, as the grids here);
     ``circular``: u are raw headings, interpolated on the short arc (kernel only: the result
     equals interpolating the unwrapped headings up to a multiple of 360)."""
-    K = kernels.get()
+    K = kernels.get(q.size + t.size)
     if K is not None and q.size and t.size and (q.size < 2 or bool(q[-1] >= q[0])):
         q = np.asarray(q, dtype=float)
         if q.size < 2 or bool((q[1:] >= q[:-1]).all()):
@@ -590,7 +589,7 @@ def _offset_core(tt, ht, tr, hr, max_offset_s, blocks=8, prep=None):
     grid = lo + g * np.arange(n)
     # the tested channel on the short arc (no unwrapped copy of it: the kernel path), or
     # unwrapped once (numpy)
-    circ = kernels.get() is not None
+    circ = kernels.get(ht.size) is not None
     ut_full = ht if circ else _unwrap360(ht)
     ut = _interp(grid, tt, ut_full, circular=True) if circ else _interp(grid, tt, ut_full)
     if circ:
@@ -746,7 +745,7 @@ def _pair_core(ts, hs, tf, hf, *, slow_is_tested, tol, max_gap, interpolate, lo,
         tf_j = None
     else:
         j, dist = _nearest(ts, tf, tol, taken_f)
-        K = kernels.get() if dist is None else None  # None: the pick came from the kernel
+        K = kernels.get(ns + nf) if dist is None else None  # None: the pick came from the kernel
         if K is not None:
             sel, jf, x, tp, h_ref, dt = K.pair_arrays(ts, hs, tf, hf, j, lo, hi, bool(slow_is_tested), status, used_f)
             del j
@@ -880,6 +879,8 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
     finally:
         if pending is not None:
             pending.shutdown(wait=True)
+        if tested.t.size + reference.t.size >= kernels.MIN_SIZE:
+            kernels.release_free_memory()  # what the pairing and the offset thread freed
 
 
 def _start(fn):
@@ -917,7 +918,7 @@ def _align_pairs(tested, reference, ht, applied, pending, prep, *, tolerance_s, 
     u_ref = prep.unwrap(reference.heading)
     gs_s, ge_s, _ = prep.gaps(ts, max_gap)
     comp = bool(compensate_rate and not interpolate)
-    K = kernels.get()
+    K = kernels.get(ts.size + tf.size)
     P = None
     if K is not None and not interpolate and tr.size > 1:
         P = _pairs_fused(K, ts, hs, tf, hf, tr, u_ref, tol=tol, lo=lo, hi=hi, max_gap=max_gap,
@@ -980,7 +981,7 @@ def _align_pairs(tested, reference, ht, applied, pending, prep, *, tolerance_s, 
         interpolation_variance_factor=P["wfactor"], time_offset_s=est, time_offset_sd_s=est_sd,
         offset_applied_s=applied, sync_variance=sync, rejected=rejected, used=used,
         max_gap_s=float(max_gap), slower="tested" if slow_is_tested else "reference",
-        pair_dt_mean_s=P["dt_mean"], pair_dt_max_s=P["dt_max"], rate=P["rate"],
+        pair_dt_mean_s=P["dt_mean"], pair_dt_max_s=P["dt_max"],
         rate_compensated=n_comp, rate_uncompensated=int(P["n"] - n_comp) if comp else 0,
         rate_noise_factor=P["noise_factor"],
     )
@@ -991,11 +992,11 @@ def _pairs_fused(K, ts, hs, tf, hf, tr, u_ref, *, tol, lo, hi, max_gap, slow_is_
     cap = min(ts.size, tf.size)
     status = np.empty(ts.size, dtype=np.int8)
     used_f = np.zeros(tf.size, dtype=bool)
-    x, tp, href, rate = (np.empty(cap) for _ in range(4))
+    x, tp, href = (np.empty(cap) for _ in range(3))
     ok, m, n_comp, noise, dts, dtmax, sv, svv, sr, srr, svr = K.pair_fused(
         ts, hs, tf, hf, float(tol), float(lo), float(hi), bool(slow_is_tested), tr, u_ref, K.is_uniform(tr),
         _central_k(p_r), float(max_gap), np.asarray(big, dtype=np.int64), float(p_r), bool(compensate),
-        status, used_f, x, tp, href, rate)
+        status, used_f, x, tp, href)
     if not ok:
         return None
 
@@ -1005,7 +1006,7 @@ def _pairs_fused(K, ts, hs, tf, hf, tr, u_ref, *, tol, lo, hi, max_gap, slow_is_
         var = max(s2 - s1 * s1 / m, 0.0) / (m - 1) if m > 1 else 0.0
         return var, srr / m
 
-    return dict(n=m, status_s=status, used_f=used_f, x=x[:m], tp=tp[:m], h_ref=href[:m], rate=rate[:m],
+    return dict(n=m, status_s=status, used_f=used_f, x=x[:m], tp=tp[:m], h_ref=href[:m],
                 n_comp=n_comp, noise_factor=(noise / n_comp) if n_comp else None, wfactor=None,
                 dt_mean=(dts / m) if m else None, dt_max=dtmax if m else None, sync=sync)
 
@@ -1038,7 +1039,7 @@ def _pairs_numpy(ts, hs, tf, hf, tr, h_ref, u_ref, *, tol, lo, hi, max_gap, slow
 
     wf = r["wfactor"]
     return dict(n=int(r["sel"].size), status_s=r["status_s"], used_f=r["used_f"], x=x, tp=r["tp"],
-                h_ref=r["h_ref"], rate=rate, n_comp=n_comp, noise_factor=noise_factor,
+                h_ref=r["h_ref"], n_comp=n_comp, noise_factor=noise_factor,
                 wfactor=float(np.mean(wf)) if wf is not None else None,
                 dt_mean=float(np.mean(dt)) if dt.size else None,
                 dt_max=float(np.max(np.abs(dt))) if dt.size else None, sync=sync)

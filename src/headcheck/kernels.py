@@ -7,6 +7,7 @@ tests compare the two paths. Kernels are compiled on first use and cached on dis
 (``cache=True``), so only the first run on a machine pays the compilation.
 
 Nothing here is public API: :func:`get` returns the module of compiled kernels, or None.
+``HEADCHECK_JIT=0`` turns them off, ``HEADCHECK_JIT=always`` uses them at any array size.
 """
 
 from __future__ import annotations
@@ -16,14 +17,24 @@ import os
 _STATE: dict = {}
 
 
-def enabled() -> bool:
-    """False when ``HEADCHECK_JIT`` is set to 0/false/no/off."""
-    return os.environ.get("HEADCHECK_JIT", "1").strip().lower() not in ("0", "false", "no", "off")
+#: Arrays shorter than this stay with numpy: there the kernels would not repay the ~0.5 s that
+#: importing numba and loading the cached kernels costs a process.
+MIN_SIZE = 200_000
 
 
-def get():
-    """The compiled kernels (module :mod:`headcheck._jit`), or None (numba absent or disabled)."""
-    if not enabled():
+def mode() -> str:
+    """``HEADCHECK_JIT``: "0" (off; also false/no/off), "always" (any size), else "auto"."""
+    v = os.environ.get("HEADCHECK_JIT", "auto").strip().lower()
+    if v in ("0", "false", "no", "off"):
+        return "off"
+    return "always" if v == "always" else "auto"
+
+
+def get(size: int | None = None):
+    """The compiled kernels (module :mod:`headcheck._jit`), or None: numba absent, disabled,
+    or (in "auto" mode) ``size`` below :data:`MIN_SIZE`."""
+    m = mode()
+    if m == "off" or (m == "auto" and size is not None and size < MIN_SIZE):
         return None
     if "mod" not in _STATE:
         try:
@@ -46,3 +57,25 @@ def split_rows(kernel, n, *args, min_rows=1 << 16):
     with ThreadPoolExecutor(parts) as ex:
         futs = [ex.submit(kernel, *args[:2], edges[k], edges[k + 1], *args[2:]) for k in range(parts)]
         return all(bool(f.result()) for f in futs)
+
+
+def release_free_memory() -> None:
+    """Hand the C heap's free pages back to the OS (glibc ``malloc_trim``; elsewhere a no-op).
+
+    The readers and the pairing free many arrays of a few MB (below glibc's mmap threshold),
+    which glibc keeps in its arenas (up to 64 MB per arena, more with worker threads): the
+    process would carry that into the next step's peak. Nothing is moved or changed; the
+    same call is what dask's workers make for the same reason."""
+    fn = _STATE.get("trim", False)
+    if fn is False:
+        fn = None
+        if os.name == "posix":
+            try:
+                import ctypes
+
+                fn = ctypes.CDLL("libc.so.6").malloc_trim
+            except (OSError, AttributeError):
+                fn = None
+        _STATE["trim"] = fn
+    if fn is not None:
+        fn(0)

@@ -1074,7 +1074,7 @@ def _order_repair(t: np.ndarray, ln: np.ndarray, tally: _Tally, prev_max: float 
     """Drop duplicate and backward stamps (relative to the running maximum); return keep mask."""
     if t.size == 0:
         return np.ones(0, dtype=bool), prev_max
-    K = kernels.get() if t.ndim == 1 and t.dtype == np.float64 else None
+    K = kernels.get(t.size) if t.ndim == 1 and t.dtype == np.float64 else None
     if t[0] > prev_max and (t.size == 1 or (bool(K.strictly_increasing(t)) if K is not None
                                              else bool(np.all(t[1:] > t[:-1])))):
         return np.ones(t.size, dtype=bool), float(t[-1])  # strictly increasing: nothing to drop
@@ -1465,7 +1465,7 @@ def _fixed_csv_rows(data, sep, names, columns):
     if data[first_nl] != 10 or P < 4 or data.size % P:
         return None
     n = data.size // P
-    K = kernels.get()
+    K = kernels.get(n)
     if K is None and not np.all(data[P - 1::P] == 10):  # a newline elsewhere fails the row match below
         return None
     line = data[:P - 1].tobytes()
@@ -1740,7 +1740,7 @@ def read_many(items) -> list:
 
 
 def read_heading(path, *, format="auto", time_column=None, heading_column=None, unit="deg",
-                 sentence=None, allow_missing_checksum=False, start_time=None, rate=None) -> HeadingLog:
+                sentence=None, allow_missing_checksum=False, start_time=None, rate=None) -> HeadingLog:
     """Read a heading log; the format is detected unless ``format`` is given.
 
     Parameters
@@ -1776,12 +1776,16 @@ def read_heading(path, *, format="auto", time_column=None, heading_column=None, 
     if fmt == "nmea":
         if unit != "deg":
             raise InputError(path, "NMEA headings are in degrees; unit does not apply")
-        return read_nmea(path, sentence=sentence, allow_missing_checksum=allow_missing_checksum,
-                         start_time=start_time, rate=rate)
-    if fmt in ("csv", "parquet"):
-        return read_table_heading(path, format=fmt, time_column=time_column, heading_column=heading_column,
-                                  unit=unit, start_time=start_time, rate=rate)
-    raise ValueError(f"unknown format {format!r}; use auto, csv, nmea or parquet")
+        log = read_nmea(path, sentence=sentence, allow_missing_checksum=allow_missing_checksum,
+                        start_time=start_time, rate=rate)
+    elif fmt in ("csv", "parquet"):
+        log = read_table_heading(path, format=fmt, time_column=time_column, heading_column=heading_column,
+                                 unit=unit, start_time=start_time, rate=rate)
+    else:
+        raise ValueError(f"unknown format {format!r}; use auto, csv, nmea or parquet")
+    if log.t.size >= kernels.MIN_SIZE:
+        kernels.release_free_memory()  # the parse's freed buffers, before the next step's peak
+    return log
 
 
 # --------------------------------------------------------------------------- chunked reading

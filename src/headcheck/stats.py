@@ -46,13 +46,12 @@ class Moments:
         n = x.size
         if n == 0:
             return cls.empty()
-        if n >= 1 << 16:
-            from . import kernels
+        from . import kernels
 
-            K = kernels.get()
-            if K is not None:
-                mean, m2, m3, m4 = K.central_moments(np.ascontiguousarray(x))
-                return cls(int(n), float(mean), float(m2), float(m3), float(m4))
+        K = kernels.get(n)
+        if K is not None:
+            mean, m2, m3, m4 = K.central_moments(np.ascontiguousarray(x))
+            return cls(int(n), float(mean), float(m2), float(m3), float(m4))
         mean = float(x.mean())
         d = x - mean
         d2 = d * d
