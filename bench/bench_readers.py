@@ -277,7 +277,7 @@ def main(argv=None):
             path.unlink(missing_ok=True)
     (OUT / "bench_readers.json").write_text(json.dumps(res, indent=2))
 
-    h, c, nv = res["headcheck_nmea"], res["headcheck_csv"], res["naive_pandas"]
+    nv = res["naive_pandas"]
     print("timings: best of 3 runs each, kernels loaded and pandas warmed before timing")
     for name, h in (("NMEA", res["headcheck_nmea"]), ("CSV", res["headcheck_csv"])):
         print(f"headcheck {name} pair: read tested alone {h['read_tested_s']:.3f} s; read both {h['read_pair_s']:.3f} s, "

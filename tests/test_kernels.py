@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from headcheck import kernels
@@ -213,3 +213,17 @@ def test_prep_computes_each_value_once_across_threads():
     with ThreadPoolExecutor(2) as ex:
         futs = [ex.submit(prep._get, "e", arr, boom) for _ in range(2)]
     assert all(isinstance(f.exception(), ValueError) for f in futs)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.one_of(st.floats(-2000, 2000), st.sampled_from([180.0, -180.0, 360.0, -0.0, 540.0, float("nan")])),
+                min_size=2, max_size=300))
+def test_angles_kernels_are_numpys(monkeypatch, vals):
+    from headcheck import angles
+
+    a = np.array(vals)  # the environment variable is set and restored inside each example
+    got, ref = _both(monkeypatch, lambda: (angles.wrap180(a), angles.unwrap_deg(a)))
+    for g, r in zip(got, ref):
+        np.testing.assert_array_equal(g, r)
+        np.testing.assert_array_equal(np.signbit(g), np.signbit(r))
+    assert np.array_equal(a, np.array(vals), equal_nan=True)  # the input is not modified

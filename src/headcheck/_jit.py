@@ -192,6 +192,19 @@ def median_step(t):
 # --------------------------------------------------------------------------- pairing
 
 
+@njit(**_INL)
+def _lower_bound(a, x):
+    """The first index i with a[i] >= x in the sorted array a (``np.searchsorted(a, x)``)."""
+    lo, hi = 0, a.size
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if a[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
 @njit(**_OPT)
 def nearest(ts, tf, tol, taken, use_taken, out):
     """``align._nearest`` for increasing ts (returns False, out untouched, otherwise).
@@ -302,13 +315,7 @@ def status_counts(t, used, lo, hi, gs, ge):
             no += 1
             continue
         # the gap with the largest gs < x (gaps sorted, disjoint), as align._inside
-        a, b = 0, G
-        while a < b:
-            mid = (a + b) // 2
-            if gs[mid] < x:
-                a = mid + 1
-            else:
-                b = mid
+        a = _lower_bound(gs, x) if G else 0
         if a > 0 and x > gs[a - 1] and x < ge[a - 1]:
             ng += 1
         else:
@@ -419,13 +426,7 @@ def _gradient_at(t, u, i, uniform):
 @njit(**_OPT)
 def _step_in(big, a, b):
     """True if the sorted array big holds a value in [a, b]."""
-    lo, hi = 0, big.size
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if big[mid] < a:
-            lo = mid + 1
-        else:
-            hi = mid
+    lo = _lower_bound(big, a)
     return lo < big.size and big[lo] <= b
 
 

@@ -51,6 +51,12 @@ def wrap180(deg):
     180.0
     """
     a = np.asarray(deg, dtype=float)
+    if a.ndim == 1:
+        from . import kernels
+
+        K = kernels.get(a.size)
+        if K is not None:
+            return K.wrap180_inplace(np.array(a, dtype=float, order="C"))  # the same bits, one pass
     w = np.remainder(a, 360.0)  # [0, 360)
     w = np.where(w > 180.0, w - 360.0, w)
     w = np.where(w == -180.0, 180.0, w)
@@ -71,7 +77,14 @@ def wrap360(deg):
 
 def unwrap_deg(deg):
     """Unwrap a heading sequence in degrees (no jump of more than 180 between samples)."""
-    return np.unwrap(np.asarray(deg, dtype=float), period=360.0)
+    a = np.asarray(deg, dtype=float)
+    if a.ndim == 1:
+        from . import kernels
+
+        K = kernels.get(a.size)
+        if K is not None:
+            return K.unwrap360(np.ascontiguousarray(a))  # np.unwrap's bits, one pass
+    return np.unwrap(a, period=360.0)
 
 
 def circular_interp(t_new, t, heading_deg):
