@@ -39,8 +39,8 @@ def get(size: int | None = None):
     if "mod" not in _STATE:
         try:
             from . import _jit
-        except ImportError:  # numba missing or broken: the numpy paths are exact and complete
-            _jit = None
+        except Exception:  # noqa: BLE001 - numba missing, broken, or no cache locator: the
+            _jit = None    # numpy paths are exact and complete
         _STATE["mod"] = _jit
     return _STATE["mod"]
 

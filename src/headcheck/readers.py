@@ -1425,8 +1425,11 @@ def _map_file(path) -> np.ndarray:
     populate = getattr(mmap, "MAP_POPULATE", None)
     if populate is None or os.name != "posix":
         return np.fromfile(path, dtype=np.uint8)
-    with open(path, "rb") as f:
-        m = mmap.mmap(f.fileno(), 0, flags=mmap.MAP_PRIVATE | populate, prot=mmap.PROT_READ)
+    try:
+        with open(path, "rb") as f:
+            m = mmap.mmap(f.fileno(), 0, flags=mmap.MAP_PRIVATE | populate, prot=mmap.PROT_READ)
+    except (OSError, ValueError):  # a file system without mmap, an empty file
+        return np.fromfile(path, dtype=np.uint8)
     return np.frombuffer(m, dtype=np.uint8)
 
 
