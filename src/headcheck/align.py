@@ -31,9 +31,13 @@ Choices (documented, beyond the paper):
   ``outside_overlap``, ``in_gap`` (inside a gap of the other channel) or ``unpaired``; the
   reader's own rejections are listed alongside.
 
-Implementation note: unwrap, gradient, wrap180 and the pairing run as blocked or sparse
-kernels that reproduce numpy's results bit for bit (tested), with smaller temporaries;
-derived arrays (median periods, gaps, the reference unwrap) are computed once per call.
+Implementation note: on arrays of 200 000 samples and more, unwrap, wrap180, the pairing with
+its accounting, rates and compensation, and the offset estimate's interpolation run as numba
+kernels (:mod:`headcheck.kernels`) that reproduce the numpy code here bit for bit where
+tests/test_kernels.py says so; the numpy code (blocked or sparse, small temporaries) is the
+fallback. Unless the offset must be applied first (``offset="auto"``), the offset estimate runs
+on a worker thread beside the pairing; derived arrays (median periods, gaps, the reference
+unwrap) are computed once per call and shared by both.
 """
 
 from __future__ import annotations
