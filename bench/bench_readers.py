@@ -42,45 +42,39 @@ def _digits(mat, col, values, width):
         v //= 10
 
 
-def write_nmea(path, t, h):
-    """Fixed-width lines '1717200000.010,$HEHDT,123.456,T*hh' built as a byte matrix."""
-    n = t.size
+def _rows(t, h, L, hcol):
+    """A byte matrix of n rows of width L: '1717200000.010,' at columns 0-14, the heading
+    'ddd.ddd' at columns hcol..hcol+6 and a newline at the end; the rest is left zero."""
     ms = np.round(t * 1000).astype(np.int64)
     hd = np.round(h * 1000).astype(np.int64) % 360000
-    L = 35
-    m = np.zeros((n, L), dtype=np.uint8)
+    m = np.zeros((t.size, L), dtype=np.uint8)
     _digits(m, 0, ms // 1000, 10)
     m[:, 10] = ord(".")
     _digits(m, 11, ms % 1000, 3)
     m[:, 14] = ord(",")
+    _digits(m, hcol, hd // 1000, 3)
+    m[:, hcol + 3] = ord(".")
+    _digits(m, hcol + 4, hd % 1000, 3)
+    m[:, L - 1] = 10
+    return m
+
+
+def write_nmea(path, t, h):
+    """Fixed-width lines '1717200000.010,$HEHDT,123.456,T*hh' built as a byte matrix."""
+    m = _rows(t, h, 35, 22)
     m[:, 15:22] = np.frombuffer(b"$HEHDT,", dtype=np.uint8)
-    _digits(m, 22, hd // 1000, 3)
-    m[:, 25] = ord(".")
-    _digits(m, 26, hd % 1000, 3)
     m[:, 29:32] = np.frombuffer(b",T*", dtype=np.uint8)
     cs = np.bitwise_xor.reduce(m[:, 16:31], axis=1)
     hexd = np.frombuffer(b"0123456789ABCDEF", dtype=np.uint8)
     m[:, 32] = hexd[cs >> 4]
     m[:, 33] = hexd[cs & 15]
-    m[:, 34] = 10
     with open(path, "wb") as f:
         f.write(m.tobytes())
 
 
 def write_csv(path, t, h):
-    n = t.size
-    ms = np.round(t * 1000).astype(np.int64)
-    hd = np.round(h * 1000).astype(np.int64) % 360000
-    L = 23
-    m = np.zeros((n, L), dtype=np.uint8)
-    _digits(m, 0, ms // 1000, 10)
-    m[:, 10] = ord(".")
-    _digits(m, 11, ms % 1000, 3)
-    m[:, 14] = ord(",")
-    _digits(m, 15, hd // 1000, 3)
-    m[:, 18] = ord(".")
-    _digits(m, 19, hd % 1000, 3)
-    m[:, 22] = 10
+    """Fixed-width lines '1717200000.010,123.456' under a 'time,heading' header."""
+    m = _rows(t, h, 23, 15)
     with open(path, "wb") as f:
         f.write(b"time,heading\n")
         f.write(m.tobytes())

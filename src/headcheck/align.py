@@ -928,6 +928,8 @@ def _align_pairs(tested, reference, ht, applied, pending, prep, *, tolerance_s, 
         P = _pairs_fused(K, ts, hs, tf, hf, tr, u_ref, tol=tol, lo=lo, hi=hi, max_gap=max_gap,
                          slow_is_tested=slow_is_tested, p_r=prep.period(tr), big=prep.gaps(tr, max_gap)[2],
                          compensate=comp)
+        if P is not None:  # _pair_core marks in_gap itself on the numpy path
+            _mark_in_gap(P["status_s"], ts, *prep.gaps(tf, max_gap)[:2])
     if P is None:
         P = _pairs_numpy(ts, hs, tf, hf, tr, reference.heading, u_ref, tol=tol, lo=lo, hi=hi, max_gap=max_gap,
                          slow_is_tested=slow_is_tested, interpolate=interpolate, p_r=prep.period(tr),
@@ -938,7 +940,6 @@ def _align_pairs(tested, reference, ht, applied, pending, prep, *, tolerance_s, 
                          f"no sample pairs within tolerance {tol:.4g} s (median periods: tested {p_t:.4g} s, reference {p_r:.4g} s)")
     gs_f, ge_f, _ = prep.gaps(tf, max_gap)
     st_s = P["status_s"]
-    _mark_in_gap(st_s, ts, gs_f, ge_f)
     # accounting for the faster channel
     if K is not None:
         used_f, *c = K.status_counts(tf, P["used_f"], lo, hi, gs_s, ge_s)
