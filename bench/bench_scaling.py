@@ -19,7 +19,12 @@ the benchmark's own memory does not leak into the figure):
 * ``stream``: the same with ``--stream`` when ``headcheck analyze --help`` lists it (else said
   and skipped);
 * ``naive``: bench_readers.naive_pair (pandas.read_csv + numpy.interp of the raw headings,
-  wrong across north) in a fresh interpreter too, pandas import included: the baseline.
+  wrong across north) in a fresh interpreter too, pandas import included: the baseline;
+* ``nmea``: ``memory`` on the same pair written as logger-stamped NMEA 0183
+  (``1717200000.010,$HEHDT,123.456,T*hh``, bench_readers.write_nmea), both channels;
+* ``pynmea2``: pynmea2.parse of the tested NMEA file alone (stamp split off, heading and stamp
+  to float), timed in a fresh interpreter on its first PYNMEA2_LINES lines and extrapolated
+  per line to the whole file (stated in the table); ``nmea`` should be >= 30x faster.
 
 Time is the best of N runs (N = 3 up to 12 h, 1 above), peak RSS the largest of those runs.
 Before timing, each mode runs once on a 6-minute pair (kernels loaded or compiled; that
@@ -54,12 +59,15 @@ SCHULER_PERIOD_S = 5064.0  # 84.4 min
 SCHULER_AMP_DEG = 0.03
 NOISE_TESTED_DEG, NOISE_REF_DEG = 0.01, 0.005
 ROW_BYTES = 23  # bench_readers.write_csv rows: '1717200000.010,123.456\n'
+NMEA_ROW_BYTES = 35  # bench_readers.write_nmea rows: '1717200000.010,$HEHDT,123.456,T*hh\n'
+PYNMEA2_LINES = 200_000  # lines pynmea2 parses per timing (then extrapolated per line)
+MODES = ("memory", "stream", "nmea", "naive", "pynmea2")
 HEADER = b"time,heading\n"
 # peak RSS per tested line when nothing has been measured yet in this run (issue 15: 12 h
 # in memory 760-770 MB for 4.32 M lines, ~180 B/line; pandas with two float columns and
 # its parse buffers ~ 150 B/line): only used to decide whether the larger sizes fit. Once a
 # length is measured, the growth above the 6-min pair's peak is scaled instead.
-PRIOR_B_PER_LINE = {"memory": 200.0, "naive": 150.0, "stream": 0.0}
+PRIOR_B_PER_LINE = {"memory": 200.0, "naive": 150.0, "stream": 0.0, "nmea": 200.0, "pynmea2": 0.0}
 
 ARGS = ["--sigma-ref", "0.005", "--eps-ref", "0.05", "--sigma-max", "0.06", "--units", "deg"]
 
@@ -81,18 +89,30 @@ import bench_readers
 print(json.dumps(bench_readers.naive_pair(sys.argv[2], sys.argv[3])))
 """
 
+PYNMEA2 = r"""
+import json, sys
+sys.path.insert(0, sys.argv[1])
+import bench_readers
+per_line = bench_readers.pynmea2_rate(sys.argv[2], int(sys.argv[3]))
+print(json.dumps({"per_line_s": per_line, "lines_timed": int(sys.argv[3]), "lines": int(sys.argv[4]),
+                  "extrapolated_s": per_line * int(sys.argv[4])}))
+"""
 
-def write_pair(hours, folder, seed=20240615, block_h=1.0):
+
+def write_pair(hours, folder, seed=20240615, block_h=1.0, nmea=False):
     """Tested (100 Hz) and reference (50 Hz) CSV logs of `hours`, written in blocks of
-    `block_h` hours with bench_readers.write_csv (a part file per block, appended)."""
+    `block_h` hours with bench_readers.write_csv (a part file per block, appended); with
+    ``nmea``, the same samples also as logger-stamped NMEA (bench_readers.write_nmea), under the
+    keys ``tested_nmea`` and ``reference_nmea``."""
     rng = np.random.default_rng([seed, int(round(hours * 3600))])
-    paths = {"tested": Path(folder) / f"tested_{hours:g}h.csv", "reference": Path(folder) / f"reference_{hours:g}h.csv"}
+    paths = pair_paths(hours, folder, nmea)
     part = Path(folder) / "part.tmp"
     nblocks = max(1, int(np.ceil(hours / block_h - 1e-9)))
     files = {k: open(p, "wb") for k, p in paths.items()}
     try:
         for k, f in files.items():
-            f.write(HEADER)
+            if not k.endswith("_nmea"):
+                f.write(HEADER)
         for b in range(nblocks):
             h0, h1 = b * block_h, min(hours, (b + 1) * block_h)
             for name, hz, sd in (("tested", 100, NOISE_TESTED_DEG), ("reference", 50, NOISE_REF_DEG)):
@@ -107,6 +127,9 @@ def write_pair(hours, folder, seed=20240615, block_h=1.0):
                 data = part.read_bytes()
                 assert data.startswith(HEADER)
                 files[name].write(memoryview(data)[len(HEADER):])
+                if nmea:
+                    bench_readers.write_nmea(part, bench_readers.T0 + stamp, h % 360.0)
+                    files[name + "_nmea"].write(part.read_bytes())
     finally:
         for f in files.values():
             f.close()
@@ -114,18 +137,28 @@ def write_pair(hours, folder, seed=20240615, block_h=1.0):
     return paths
 
 
-def file_bytes(hours, hz):
+def pair_paths(hours, folder, nmea=False) -> dict:
+    names = {"tested": f"tested_{hours:g}h.csv", "reference": f"reference_{hours:g}h.csv"}
+    if nmea:
+        names.update(tested_nmea=f"tested_{hours:g}h.nmea", reference_nmea=f"reference_{hours:g}h.nmea")
+    return {k: Path(folder) / v for k, v in names.items()}
+
+
+def file_bytes(hours, hz, key="tested"):
+    if key.endswith("_nmea"):
+        return int(round(hours * 3600 * hz)) * NMEA_ROW_BYTES
     return int(round(hours * 3600 * hz)) * ROW_BYTES + len(HEADER)
 
 
-def pair_bytes(hours):
-    return file_bytes(hours, 100) + file_bytes(hours, 50)
+def pair_bytes(hours, nmea=False):
+    return sum(file_bytes(hours, 100 if k.startswith("tested") else 50, k) for k in pair_paths(hours, ".", nmea))
 
 
-def kept_pair(hours, folder):
+def kept_pair(hours, folder, nmea=False):
     """The pair of `hours` already in `folder` (a previous --keep run: same sizes, same seed), or None."""
-    paths = {"tested": Path(folder) / f"tested_{hours:g}h.csv", "reference": Path(folder) / f"reference_{hours:g}h.csv"}
-    ok = all(p.exists() and p.stat().st_size == file_bytes(hours, hz) for p, hz in zip(paths.values(), (100, 50)))
+    paths = pair_paths(hours, folder, nmea)
+    ok = all(p.exists() and p.stat().st_size == file_bytes(hours, 100 if k.startswith("tested") else 50, k)
+             for k, p in paths.items())
     return paths if ok else None
 
 
@@ -164,11 +197,17 @@ def run(cmd, tmp):
     return r
 
 
-def commands(hc, paths, offset):
-    analyze = [*hc, "analyze", "--run", "A", "--tested", paths["tested"], "--reference", paths["reference"],
-               *ARGS, "--offset", offset, "--json"]
-    return {"memory": analyze, "stream": [*analyze, "--stream"],
-            "naive": [sys.executable, "-c", NAIVE, HERE, paths["tested"], paths["reference"]]}
+def commands(hc, paths, offset, nt=0):
+    def analyze(t, r):
+        return [*hc, "analyze", "--run", "A", "--tested", t, "--reference", r, *ARGS, "--offset", offset, "--json"]
+
+    cmd = {"memory": analyze(paths["tested"], paths["reference"]),
+           "stream": [*analyze(paths["tested"], paths["reference"]), "--stream"]}
+    if "tested_nmea" in paths:
+        cmd["nmea"] = analyze(paths["tested_nmea"], paths["reference_nmea"])
+        cmd["pynmea2"] = [sys.executable, "-c", PYNMEA2, HERE, paths["tested_nmea"], min(PYNMEA2_LINES, nt), nt]
+    cmd["naive"] = [sys.executable, "-c", NAIVE, HERE, paths["tested"], paths["reference"]]
+    return cmd
 
 
 def _get(d, *path):
@@ -193,6 +232,8 @@ def summary(mode, stdout):
         return {}
     if mode == "naive":
         return {"n": d.get("n"), "mean": d.get("mean"), "sd": d.get("sd")}
+    if mode == "pynmea2":
+        return d
     r = _get(d, "runs", 0) or {}
     out = {k: r.get(k) for k in ("n", "mean", "sigma", "time_offset_s", "verdict", "n_eff")}
     out["n_eff_mean"] = _get(r, "diagnostics", "n_eff_mean")
@@ -210,10 +251,11 @@ def main(argv=None):
     ap.add_argument("--keep", metavar="DIR", help="write the logs into DIR and keep them (default: a temporary folder)")
     ap.add_argument("--repeat", type=int, help="runs per mode (default 3 up to 12 h, 1 above)")
     ap.add_argument("--offset", default="auto", help="--offset passed to headcheck analyze (default auto)")
-    ap.add_argument("--modes", default="memory,stream,naive", help="subset of memory,stream,naive")
+    ap.add_argument("--modes", default="memory,stream,nmea,naive,pynmea2", help=f"subset of {','.join(MODES)}")
     a = ap.parse_args(argv)
     sizes = sorted(float(s) for s in a.sizes.split(",") if s.strip())
-    modes = [m for m in ("memory", "stream", "naive") if m in a.modes.split(",")]
+    modes = [m for m in MODES if m in a.modes.split(",")]
+    nmea = "nmea" in modes or "pynmea2" in modes
     hc = headcheck_cmd()
     if "stream" in modes and not has_stream(hc):
         print("headcheck analyze has no --stream option (not in `headcheck analyze --help`): stream mode skipped")
@@ -236,8 +278,8 @@ def main(argv=None):
     base = {}  # peak RSS MB of the 6-min pair, by mode
     nt_warm = int(round(0.1 * 3600 * 100))
     try:
-        warm = write_pair(0.1, folder)
-        for mode, cmd in commands(hc, warm, a.offset).items():
+        warm = write_pair(0.1, folder, nmea=nmea)
+        for mode, cmd in commands(hc, warm, a.offset, nt_warm).items():
             if mode in modes:
                 try:
                     r = run(cmd, tmp.name)
@@ -253,9 +295,9 @@ def main(argv=None):
             p.unlink()
 
         for hours in sizes:
-            need, free = pair_bytes(hours), shutil.disk_usage(folder).free
+            need, free = pair_bytes(hours, nmea), shutil.disk_usage(folder).free
             nt = int(round(hours * 3600 * 100))
-            paths = kept_pair(hours, folder) if a.keep else None
+            paths = kept_pair(hours, folder, nmea) if a.keep else None
             if paths is not None:
                 print(f"{hours:g} h: reusing the kept pair in {folder} ({need / 2**20:.0f} MB, {nt} tested lines)",
                       flush=True)
@@ -265,12 +307,12 @@ def main(argv=None):
                 continue
             else:
                 t0 = time.perf_counter()
-                paths = write_pair(hours, folder)
+                paths = write_pair(hours, folder, nmea=nmea)
                 print(f"{hours:g} h: wrote {need / 2**20:.0f} MB ({nt} tested lines at 100 Hz, {nt // 2} reference "
                       f"at 50 Hz) in {time.perf_counter() - t0:.1f} s", flush=True)
             repeat = a.repeat or (3 if hours <= 12 else 1)
             size_rows = {}
-            for mode, cmd in commands(hc, paths, a.offset).items():
+            for mode, cmd in commands(hc, paths, a.offset, nt).items():
                 if mode not in modes:
                     continue
                 per_line = slope.get(mode, PRIOR_B_PER_LINE[mode] / 2**20)
@@ -280,13 +322,15 @@ def main(argv=None):
                           f"available", flush=True)
                     continue
                 try:
-                    runs = [run(cmd, tmp.name) for _ in range(repeat)]
+                    runs = [run(cmd, tmp.name) for _ in range(1 if mode == "pynmea2" else repeat)]
                 except RuntimeError as e:
                     print(f"  {mode}: failed, skipped at {hours:g} h:\n{str(e)[-1500:]}", flush=True)
                     continue
                 best = min(runs, key=lambda r: r["s"])
                 peak = max(r["peak_mb"] for r in runs)
-                if mode != "stream" and nt >= 2 * nt_warm:
+                if mode == "pynmea2":  # the whole file's parse time, extrapolated from the timed lines
+                    best = dict(best, s=summary(mode, best["stdout"])["extrapolated_s"])
+                if mode not in ("stream", "pynmea2") and nt >= 2 * nt_warm:
                     slope[mode] = max(slope.get(mode, 0.0), (peak - base[mode]) / (nt - nt_warm))
                 size_rows[mode] = {"hours": hours, "mode": mode, "repeat": repeat, "s": best["s"],
                                    "all_s": [r["s"] for r in runs],
@@ -322,14 +366,24 @@ def main(argv=None):
     if m12 and m12["x_naive"] is not None:
         print(f"12 h in memory: {m12['x_naive']:.2f} x naive (target <= 1.0), peak RSS {m12['peak_mb']:.0f} MB "
               f"(target < 400)")
+    n12, p12 = by.get((12.0, "nmea")), by.get((12.0, "pynmea2"))
+    if n12 and n12["x_naive"] is not None:
+        print(f"12 h NMEA pair in memory: {n12['x_naive']:.2f} x naive (target <= 1.0), peak RSS "
+              f"{n12['peak_mb']:.0f} MB (target < 400)")
+    if n12 and p12:
+        print(f"pynmea2 on the tested NMEA file alone (extrapolated from {PYNMEA2_LINES} lines): {p12['s']:.1f} s, "
+              f"{p12['s'] / n12['s']:.0f} x the whole NMEA analyze (target >= 30)")
     s120 = by.get((120.0, "stream"))
     if s120:
         print(f"120 h streaming: {s120['s']:.1f} s (target < 60)")
     reps = sorted({(r["hours"], r["repeat"]) for r in rows})
     how = ", ".join(f"{h:g} h best of {n}" if n > 1 else f"{h:g} h one run" for h, n in reps)
-    label = {"memory": "`analyze` (in memory)", "stream": "`analyze --stream`", "naive": "naive pandas + np.interp"}
+    label = {"memory": "`analyze` (in memory)", "stream": "`analyze --stream`", "naive": "naive pandas + np.interp",
+             "nmea": "`analyze`, NMEA pair (in memory)",
+             "pynmea2": f"pynmea2, tested NMEA file only (extrapolated from {PYNMEA2_LINES} lines)"}
     print(f"\nREADME lines (whole processes, imports included; {how}; peak RSS = max over the runs; "
-          f"CSV pair, tested 100 Hz, reference 50 Hz, `--offset {a.offset}`; {os.cpu_count()} CPUs):\n")
+          f"CSV pair unless NMEA is named, tested 100 Hz, reference 50 Hz, `--offset {a.offset}`; "
+          f"{os.cpu_count()} CPUs):\n")
     print("| length | mode | time (s) | peak RSS (MB) | time / naive |")
     print("|---:|---|---:|---:|---:|")
     for r in rows:

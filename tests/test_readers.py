@@ -527,30 +527,41 @@ def test_nmea_newline_inside_a_fixed_width_row(tmp_path, monkeypatch, col):
     assert fast.lines == 401 and accounted(fast)
 
 
+@pytest.mark.parametrize("jit", ["always", "0"])
 @pytest.mark.parametrize("piece", [4096, 1 << 20])
-def test_fixed_csv_file_pieces_equal_polars(tmp_path, monkeypatch, piece):
-    """The piecewise fixed-layout read (compiled kernel, two threads, pieces of ``piece``
-    bytes) gives polars' values and the general path's log."""
+@pytest.mark.parametrize("bad_row", [None, 4321])
+def test_fixed_csv_file_pieces_equal_polars(tmp_path, monkeypatch, piece, jit, bad_row):
+    """The piecewise fixed-layout read (compiled kernel or numpy, two threads, pieces of
+    ``piece`` bytes) gives polars' values and the general path's log; a row that breaks the
+    layout inside a piece (same length, a letter among the digits) sends the file to the
+    general path, which rejects exactly that line."""
     import polars as pl
 
     import headcheck.readers as R
 
-    monkeypatch.setenv("HEADCHECK_JIT", "always")
-    if R.kernels.get(10) is None:
+    monkeypatch.setenv("HEADCHECK_JIT", jit)
+    if jit == "always" and R.kernels.get(10) is None:
         pytest.skip("numba not importable: only the numpy paths run")
     monkeypatch.setattr(R.table, "FIXED_PIECE_BYTES", piece)
     rng = np.random.default_rng(11)
     n = 9000
     t = 1717200000.0 + np.arange(n) * 0.02
     h = rng.uniform(0, 359.999, n)
+    rows = [f"{a:.3f},{b:07.3f}\n" for a, b in zip(t, h)]
+    if bad_row is not None:
+        rows[bad_row] = rows[bad_row][:-3] + "x" + rows[bad_row][-2:]
     p = tmp_path / "pieces.csv"
-    p.write_text("time,heading\n" + "".join(f"{a:.3f},{b:07.3f}\n" for a, b in zip(t, h)))
+    p.write_text("time,heading\n" + "".join(rows))
     calls = []
     real = R.table.fixed_csv_file
-    monkeypatch.setattr(R.table, "fixed_csv_file", lambda *a, **k: calls.append(1) or real(*a, **k))
+    monkeypatch.setattr(R.table, "fixed_csv_file", lambda *a, **k: calls.append(real(*a, **k)) or calls[-1])
     log = read_heading(p)
-    assert calls and log.lines == n and accounted(log)
-    ref = pl.read_csv(p, schema_overrides={"time": pl.Float64, "heading": pl.Float64})
-    np.testing.assert_array_equal(log.t, ref["time"].to_numpy())
-    np.testing.assert_array_equal(log.heading, ref["heading"].to_numpy())
+    assert len(calls) == 1 and log.lines == n and accounted(log)
+    assert (calls[0] is None) == (bad_row is not None)
+    if bad_row is None:
+        ref = pl.read_csv(p, schema_overrides={"time": pl.Float64, "heading": pl.Float64})
+        np.testing.assert_array_equal(log.t, ref["time"].to_numpy())
+        np.testing.assert_array_equal(log.heading, ref["heading"].to_numpy())
+    else:
+        assert log.n == n - 1 and log.rejected == {"malformed": 1} and log.first_bad == {"malformed": [bad_row + 2]}
     assert_same_log(log, _read_general(p, monkeypatch))

@@ -1355,11 +1355,10 @@ def _channel_result(name: str, runs: list[RunResult], hats, cfg: CampaignConfig)
 def _channel_standard(runs: list[RunResult], cfg: CampaignConfig):
     """Repeatability of the channel's settle points across its runs (run-ups), at the runs' mean
     sec(latitude) (1 without latitude); None with fewer than two runs with a settle point."""
-    from . import standards
-
     got = [r.standards for r in runs if r.standards is not None and math.isfinite(r.standards.settle.value)]
     if not cfg.wants_standards or len(got) < 2:
         return None
+    from . import standards
     secs = [s.latitude.sec for s in got if math.isfinite(s.latitude.sec)]
     return standards.campaign_verdict([s.settle.value for s in got], float(np.mean(secs)) if secs else 1.0,
                                       standard=cfg.standard, limits=cfg.limits)

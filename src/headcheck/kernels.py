@@ -7,8 +7,8 @@ tests compare the two paths. Kernels are compiled on first use and cached on dis
 (``cache=True``), so only the first run on a machine pays the compilation.
 
 When the kernels run (``HEADCHECK_JIT=auto``, the default): for arrays of at least
-:data:`MIN_SIZE` elements when the compiled cache exists (then they pay for the ~0.5-1 s that
-importing numba costs a process), and without a cache only from :data:`COLD_MIN_SIZE`
+:data:`MIN_SIZE` elements, or inside a :func:`job` of that size, when the compiled cache exists
+(then they pay for the ~0.4 s and ~110 MB that importing numba costs a process), and without a cache only from :data:`COLD_MIN_SIZE`
 elements, where compiling them once (:data:`COLD_COMPILE_S`, measured) costs less than the
 numpy path loses; below that the numpy path runs and nothing stalls. ``HEADCHECK_JIT=0``
 turns them off, ``HEADCHECK_JIT=always`` uses them at any array size (compiling if needed).
@@ -22,16 +22,21 @@ else here is for headcheck's own modules.
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
 
-__all__ = ["MIN_SIZE", "COLD_MIN_SIZE", "COLD_COMPILE_S", "mode", "get", "cached", "will_compile", "set_notifier",
-           "compile_all", "split_rows", "release_free_memory"]
+__all__ = ["MIN_SIZE", "COLD_MIN_SIZE", "COLD_COMPILE_S", "mode", "get", "job", "cached", "will_compile",
+           "set_notifier", "compile_all", "split_rows", "release_free_memory"]
 
 _STATE: dict = {}
 
 
-#: Arrays shorter than this stay with numpy: there the kernels would not repay the ~0.5 s that
-#: importing numba and loading the cached kernels costs a process.
-MIN_SIZE = 200_000
+#: Jobs smaller than this stay with numpy even when the compiled cache exists. Importing numba
+#: and loading the cached kernels costs a process ~0.35-0.5 s and ~110 MB of RSS (measured on
+#: the 1 h and 12 h bench pairs, bench/bench_scaling.py: 1.53 s / 210 MB with kernels against
+#: 1.16 s / 100 MB without on 1 h), while the kernels save ~0.1 s per 4.3 M lines read and a
+#: few hundredths per align() of that size over the numpy paths: they pay only from ~2 x 10^7
+#: samples (a 120 h log at 50 Hz), in memory or streamed (:func:`job`).
+MIN_SIZE = 20_000_000
 
 #: Without a compiled cache the kernels are compiled only for arrays at least this long. Measured
 #: (bench/bench_stream.py --cold, 2 busy cores): compiling every core kernel costs COLD_COMPILE_S
@@ -134,10 +139,11 @@ def get(size: int | None = None):
     every core kernel at once (:func:`compile_all`, notified). ``size=None``: the module as
     is (no size policy)."""
     m = mode()
-    if m == "off" or (m == "auto" and size is not None and size < MIN_SIZE):
-        return None
     if size is None:  # the module itself (tests, warm-up): no size policy
-        return _load()
+        return None if m == "off" else _load()
+    size = max(int(size), _STATE.get("job", 0))  # a chunk of a large job counts as the job
+    if m == "off" or (m == "auto" and size < MIN_SIZE):
+        return None
     if not _STATE.get("cached") and not cached():
         if m == "auto" and size < COLD_MIN_SIZE:
             return None
@@ -145,6 +151,25 @@ def get(size: int | None = None):
             return None
         compile_all()  # all at once (notified): the next process finds a complete cache
     return _load()
+
+
+@contextmanager
+def job(size: int):
+    """Within the block, size the policy of :func:`get` by the whole job of ``size`` samples
+    (at least): a stream that aligns a 120 h log chunk by chunk is as large as that log, not
+    as one of its chunks, and should pay for numba when the whole log would.
+
+    Examples
+    --------
+    >>> with job(10 ** 9):
+    ...     pass  # here get(1000) decides as get(10 ** 9) would
+    """
+    prev = _STATE.get("job", 0)
+    _STATE["job"] = max(prev, int(size))
+    try:
+        yield
+    finally:
+        _STATE["job"] = prev
 
 
 def compile_all() -> bool:

@@ -39,11 +39,14 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special  # scipy.stats costs ~0.9 s to import: the tails via special
 
+from ._lazy import LazyModule
 from .jsonout import clean as _clean
 from .models import ErrorModel, get_model
 from .stats import checks as _checks
+
+# scipy.stats costs ~0.9 s to import: the tails via scipy.special, itself imported on first use
+special = LazyModule("scipy.special")
 
 __all__ = [
     "sample_var_dx_bounded", "alpha_paper", "beta_paper", "alpha_approx", "beta_approx", "alpha_exact", "beta_exact",

@@ -240,12 +240,12 @@ def _date_and_time(df, dname, tname):
 def pair_date_column(df, names, tname, date_column, path):
     """The date column completing a time-of-day column: ``date_column`` when given, else the
     only other column with ``date`` in its name when the time column holds times of day."""
-    import polars as pl
-
     if date_column is not None:
         return pick_column(names, date_column, (), None, path, "date")
     if tname is None or isinstance(df, _NumFrame) or "date" in name_words(tname):
-        return None
+        return None  # (a numeric fixed-layout table: polars is not even imported)
+    import polars as pl
+
     s = df.get_column(tname)
     if s.dtype != pl.String:
         return None
@@ -512,11 +512,31 @@ def _kernel_layout(tm, lim, lay, columns) -> tuple:
 FIXED_PIECE_BYTES = 512 << 10
 
 
+def _decode_rows(M, tpl, columns, out, r0, scratch: dict) -> bool:
+    """Decode the rows M (n x P uint8, a whole number of lines) of a fixed layout into
+    ``out[:, r0:r0 + n]`` with numpy, in blocks that stay in cache; False when a row does not
+    fit the template (every byte is checked: literals, digits, the newline)."""
+    tm, lim, lay = tpl
+    B = 1 << 15  # rows per block: the column reads stay in cache
+    for b0 in range(0, M.shape[0], B):
+        Mb = M[b0:b0 + B]
+        if not _rows_match(Mb, tm, lim, scratch).all():
+            return False
+        for f, c in enumerate(columns):
+            cols, nf, neg = lay[c]
+            v = out[f, r0 + b0:r0 + b0 + Mb.shape[0]]
+            np.divide(_digits_value(Mb, cols), _POW10[nf], out=v)  # int64 -> float64, then /
+            if neg:
+                np.negative(v, out=v)
+    return True
+
+
 def fixed_csv_file(src: Source, off: int, sep: str, names, columns):
     """:func:`fixed_csv_rows` on the data lines of a plain file from byte ``off``, read piece
-    by piece with ``pread`` into one reused buffer and decoded by the compiled kernel (no
-    memory map, no copy of the whole file). None when the kernels are off or a line does not
-    fit (the caller then reads the whole file); a file that changes meanwhile is refused."""
+    by piece with ``pread`` into one reused buffer per thread and decoded by the compiled kernel
+    or by numpy (no memory map, no copy of the whole file: the file's bytes are never all in
+    memory). None when a line does not fit the layout of the first one (the caller then reads
+    the whole file); a file that changes meanwhile is refused."""
     nbytes = src.size - off
     if nbytes < FIXED_MIN_BYTES or len(sep) != 1 or not src.plain:
         return None
@@ -528,11 +548,11 @@ def fixed_csv_file(src: Source, off: int, sep: str, names, columns):
         if k < 3 or nbytes % P:
             return None
         n = nbytes // P
-        K = kernels.get(n)
-        tpl = None if K is None else _csv_template(head[:k], sep, names)
+        tpl = _csv_template(head[:k], sep, names)
         if tpl is None:
             return None
-        args = _kernel_layout(*tpl, columns)
+        K = kernels.get(n)
+        args = _kernel_layout(*tpl, columns) if K is not None else None
         out = np.empty((len(columns), n))
         R = max(1, min(FIXED_PIECE_BYTES // P, n))
         starts = list(range(0, n, R))
@@ -541,7 +561,7 @@ def fixed_csv_file(src: Source, off: int, sep: str, names, columns):
         def work(w):
             """Pieces w, w + workers, ...: read into this worker's buffer, decode, store."""
             buf = np.empty(R * P, dtype=np.uint8)
-            scratch = np.empty((len(columns), R))
+            scratch = np.empty((len(columns), R)) if K is not None else {}
             mv = memoryview(buf)
             for r0 in starts[w::workers]:
                 rows = min(R, n - r0)
@@ -552,6 +572,10 @@ def fixed_csv_file(src: Source, off: int, sep: str, names, columns):
                         raise InputError(src.path, f"file changed while being read ({src.size} bytes when "
                                          f"opened, {off + r0 * P + got} read)")
                     got += g
+                if K is None:
+                    if not _decode_rows(buf[:want].reshape(rows, P), tpl, columns, out, r0, scratch):
+                        return False
+                    continue
                 if not K.fixed_rows_decode(buf, P, 0, rows, *args, scratch):
                     return False
                 out[:, r0:r0 + rows] = scratch[:, :rows]
@@ -596,27 +620,13 @@ def fixed_csv_rows(data, sep, names, columns):
     tpl = _csv_template(data[:P - 1].tobytes(), sep, names)
     if tpl is None:
         return None
-    tm, lim, lay = tpl
+    out = np.empty((len(columns), n))
     if K is not None:  # the template's last column is the newline: checked by the kernel
-        out2 = np.empty((len(columns), n))
-        if not kernels.split_rows(K.fixed_rows_decode, n, data, P, *_kernel_layout(tm, lim, lay, columns), out2):
+        if not kernels.split_rows(K.fixed_rows_decode, n, data, P, *_kernel_layout(*tpl, columns), out):
             return None
-        return _NumFrame({c: out2[f] for f, c in enumerate(columns)})
-    M = data.reshape(n, P)
-    out = {c: np.empty(n) for c in columns}
-    B = 1 << 15  # rows per block: the column reads stay in cache
-    scratch: dict = {}
-    for r0 in range(0, n, B):
-        Mb = M[r0:r0 + B]
-        if not _rows_match(Mb, tm, lim, scratch).all():
-            return None
-        for c in columns:
-            cols, nf, neg = lay[c]
-            v = out[c][r0:r0 + Mb.shape[0]]
-            np.divide(_digits_value(Mb, cols), _POW10[nf], out=v)  # int64 -> float64, then /
-            if neg:
-                np.negative(v, out=v)
-    return _NumFrame(out)
+    elif not _decode_rows(data.reshape(n, P), tpl, columns, out, 0, {}):
+        return None
+    return _NumFrame({c: out[f] for f, c in enumerate(columns)})
 
 
 def column_values(df, name, kind, *, date_name=None, time_format=None, path=None):
@@ -624,18 +634,17 @@ def column_values(df, name, kind, *, date_name=None, time_format=None, path=None
 
     For 'time', ``date_name`` joins a date column before the time (``2024/09/16 00:00:08.778``)
     and ``time_format`` gives the stamp form (strptime-like codes)."""
-    import polars as pl
-
-    if kind == "time" and (date_name is not None or time_format is not None) and not isinstance(df, _NumFrame):
-        s = _date_and_time(df, date_name, name) if date_name is not None else df.get_column(name).cast(pl.String)
-        return _parse_time_strings(s, time_format, path)
-
-    if isinstance(df, _NumFrame):  # the Float64, no-null branches below, on numpy columns
+    if isinstance(df, _NumFrame):  # the Float64, no-null branches below, on numpy columns (no polars)
         v = df.data[name]  # decoded from digits: always finite
         no = np.zeros(v.size, dtype=bool)
         if kind == "time":
             return v, np.ones(v.size, dtype=bool), no, "seconds"
         return v, no, no
+    import polars as pl
+
+    if kind == "time" and (date_name is not None or time_format is not None):
+        s = _date_and_time(df, date_name, name) if date_name is not None else df.get_column(name).cast(pl.String)
+        return _parse_time_strings(s, time_format, path)
     s = df.get_column(name)
     dt = s.dtype
     if kind == "time":
