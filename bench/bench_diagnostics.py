@@ -1,21 +1,26 @@
 """Benchmark: diagnostics.diagnose and its parts on a seeded 12-hour 100 Hz run (4.32 M samples).
 
-Run by hand: ``python bench/bench_diagnostics.py [--n N] [--repeat R] [--seed S] [--pair]
-[--profile]``. The series is white noise + AR(1) (rho = 0.999, 10 s correlation) + a Schuler
-oscillation, t at 100 Hz; ``--pair`` uses instead the difference of the 12 h pair of
-bench_campaign (tested 100 Hz, reference 50 Hz, aligned: 2.16 M pairs).
+Run by hand (never timed in unit tests): ``python bench/bench_diagnostics.py [--n N]
+[--repeat R] [--seed S] [--pair | --npz FILE] [--profile]``, with HEADCHECK_JIT=0 for the
+numpy path users get. The series is white noise + AR(1) (rho = 0.999, 10 s correlation) + a
+Schuler oscillation, t at 100 Hz; ``--pair`` uses instead the difference of the 12 h pair of
+bench_campaign (tested 100 Hz, reference 50 Hz, aligned: 2.16 M pairs), ``--npz`` a saved
+difference series (arrays x, t and segments, e.g. /tmp/w/pair12.npz of the team's bench pair,
+diagnosed with sigma_ref = 0.005 as there).
 
 Prints
 * the wall time (best of R) of each public step that diagnose runs and of diagnose itself, each
   as a ratio to a baseline measured in this run: one real FFT of the full length
-  (scipy.fft.rfft at next_fast_len), i.e. "how many full-length FFTs is this worth";
+  (numpy.fft.rfft of the series), i.e. "how many full-length FFTs is this worth" (issue 15's
+  target on the 12 h pair: diagnose <= 0.25 s, ~5 such FFTs);
 * the peak memory that one diagnose call allocates (tracemalloc) in units of the input's size;
 * the cold cost: a fresh process importing headcheck.diagnostics and diagnosing a short series,
-  against a fresh process importing only what it cannot avoid (numpy, scipy.fft,
-  scipy.special), and the heavy packages that were imported (none expected);
+  against a fresh process importing only what it cannot avoid (numpy, scipy.special), and the
+  heavy packages that were imported (none expected, scipy.fft included);
 * accuracy: the numbers the fast paths produce against independent computations on the same
   series (statsmodels' KPSS / ADF on the same block means, scipy's normaltest, n_eff from the
-  full lag range instead of the lazily computed one).
+  full lag range instead of the lazily computed one, the error law with every lag exact instead
+  of the long lags from block means).
 
 Before/after (issue 15), measured with this bench's series and the old module side by side in
 one process on a loaded 2-core machine: see docs/diagnostics.md, "Speed".
@@ -73,7 +78,7 @@ def pair_series(hours: float = 12.0, seed: int = 12):
 
 _COLD = ("import sys, time, numpy as np\nt0 = time.perf_counter()\n{imp}\n{run}\n"
          "print(time.perf_counter() - t0, sorted(m for m in ('statsmodels', 'scipy.stats', "
-         "'scipy.signal', 'allantools', 'pandas', 'matplotlib') if m in sys.modules))")
+         "'scipy.signal', 'allantools', 'pandas', 'matplotlib', 'scipy.fft') if m in sys.modules))")
 
 
 def cold(repeat: int):
@@ -85,14 +90,15 @@ def cold(repeat: int):
     diag = _COLD.format(imp="from headcheck import diagnostics as dg",
                         run="x = np.random.default_rng(0).standard_normal(50_000)\n"
                             "dg.diagnose(x, np.arange(x.size) * 0.1, sigma_ref=0.3)")
-    base = _COLD.format(imp="import scipy.fft, scipy.special", run="")
+    base = _COLD.format(imp="import scipy.special", run="")
     d = min(run(diag)[0] for _ in range(repeat))
     b = min(run(base)[0] for _ in range(repeat))
     return d, b, run(diag)[1]
 
 
-def accuracy(x, t, segments, d):
+def accuracy(x, t, segments, d, sigma_ref):
     """Rows (quantity, diagnose's value, independent value) on one series."""
+    import importlib
     import warnings
 
     from scipy import stats as sst
@@ -122,12 +128,21 @@ def accuracy(x, t, segments, d):
     if d.law is not None and d.law.normal_n >= 20:
         z = run.xs[:: d.law.decimation]
         rows.append(("normal_p (scipy.stats)", d.law.normal_p, sst.normaltest(z).pvalue))
+    if d.law is not None:  # the law with every lag exact (no block means for the long lags)
+        law_mod = importlib.import_module("headcheck.diagnostics.law")
+        keep = law_mod.LAW_EXACT_LAGS
+        law_mod.LAW_EXACT_LAGS = 10**12
+        try:
+            full = law_mod.error_law(x, sigma_ref=sigma_ref, segments=segments)
+        finally:
+            law_mod.LAW_EXACT_LAGS = keep
+        rows.append(("law n_eff_kurtosis (all lags exact)", d.law.n_eff_kurtosis, full.n_eff_kurtosis))
+        rows.append(("law g_t_sd (all lags exact)", d.law.g_t_sd, full.g_t_sd))
+        rows.append(("law stride (all lags exact)", d.law.decimation, full.decimation))
     return rows
 
 
 def main(argv=None):
-    from scipy import fft as sfft
-
     from headcheck import diagnostics as dg
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -135,19 +150,25 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--seed", type=int, default=20240601)
     ap.add_argument("--pair", action="store_true", help="the aligned 12 h pair of bench_campaign")
+    ap.add_argument("--npz", help="a saved difference series: arrays x, t, segments")
     ap.add_argument("--profile", action="store_true")
     a = ap.parse_args(argv)
-    if a.pair:
+    sigma_ref = 0.3
+    if a.npz:
+        z = np.load(a.npz)
+        x, t = np.ascontiguousarray(z["x"], dtype=float), np.ascontiguousarray(z["t"], dtype=float)
+        segments = [tuple(int(v) for v in s) for s in z["segments"]]
+        rate, sigma_ref = 1.0 / float(np.median(np.diff(t[:10_000]))), 0.005
+    elif a.pair:
         x, t, segments = pair_series()
         rate = 50.0
     else:
         x, t = series(a.n, a.seed)
         segments, rate = None, 100.0
     n = x.size
-    nfft = sfft.next_fast_len(n, real=True)
-    base = _best(lambda: sfft.rfft(x, nfft), a.repeat)
+    base = _best(lambda: np.fft.rfft(x), a.repeat)
     print(f"n = {n:,} samples ({n / rate / 3600:.3g} h at {rate:g} Hz), best of {a.repeat}")
-    print(f"{'baseline: one rfft of length ' + str(nfft):40s}: {base * 1e3:9.1f} ms   1.0 FFT")
+    print(f"{'baseline: one numpy rfft of the series':40s}: {base * 1e3:9.1f} ms   1.0 FFT")
 
     kw = dict(segments=segments)
     per = dg.periodic_components(x, t, **kw)
@@ -157,7 +178,7 @@ def main(argv=None):
         ("variance_uncertainty", lambda: dg.variance_uncertainty(x, t=t, periodic=removed, **kw)),
         ("mean_uncertainty", lambda: dg.mean_uncertainty(x, t=t, periodic=removed, **kw)),
         ("stationarity", lambda: dg.stationarity(x, t, remove=removed, **kw)),
-        ("error_law", lambda: dg.error_law(x, sigma_ref=0.3, **kw)),
+        ("error_law", lambda: dg.error_law(x, sigma_ref=sigma_ref, **kw)),
         ("allan", lambda: dg.allan(x, rate, **kw)),
     ]
     tot = 0.0
@@ -166,29 +187,29 @@ def main(argv=None):
         tot += s
         print(f"{name:40s}: {s * 1e3:9.1f} ms  {s / base:6.1f} FFT")
     print(f"{'sum of the parts (standalone)':40s}: {tot * 1e3:9.1f} ms  {tot / base:6.1f} FFT")
-    s = _best(lambda: dg.diagnose(x, t, sigma_ref=0.3, **kw), a.repeat)
+    s = _best(lambda: dg.diagnose(x, t, sigma_ref=sigma_ref, **kw), a.repeat)
     print(f"{'diagnose':40s}: {s * 1e3:9.1f} ms  {s / base:6.1f} FFT")
     c0 = time.process_time()
-    d = dg.diagnose(x, t, sigma_ref=0.3, **kw)
+    d = dg.diagnose(x, t, sigma_ref=sigma_ref, **kw)
     c1 = time.process_time() - c0
     print(f"{'diagnose, CPU time of one call':40s}: {c1 * 1e3:9.1f} ms")
     import tracemalloc
 
     tracemalloc.start()
-    dg.diagnose(x, t, sigma_ref=0.3, **kw)
+    dg.diagnose(x, t, sigma_ref=sigma_ref, **kw)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     print(f"{'diagnose peak extra memory (tracemalloc)':40s}: {peak / 2**20:9.1f} MB  "
           f"{peak / x.nbytes:6.1f} x the input series")
     sd, sb, heavy = cold(a.repeat)
     print(f"{'cold: fresh process, diagnose 50 k':40s}: {sd * 1e3:9.1f} ms  {sd / sb:6.2f} x a process "
-          f"importing numpy + scipy.fft + scipy.special ({sb * 1e3:.0f} ms); heavy imports: {heavy}")
+          f"importing numpy + scipy.special ({sb * 1e3:.0f} ms); heavy imports: {heavy}")
     print(f"results: n_eff = {d.n_eff:.6g}, periodic = "
           f"{[(c.label, round(c.amplitude, 5), round(c.p_value, 4)) for c in d.periodic]}, "
           f"stationary = {d.stationarity.stationary}, model = {d.law.recommended_model}, "
           f"reservations = {list(d.reservations)}")
     print(f"{'accuracy: quantity':40s}  {'diagnose':>14s}  {'independent':>14s}  rel. diff")
-    for name, got, ref in accuracy(x, t, segments, d):
+    for name, got, ref in accuracy(x, t, segments, d, sigma_ref):
         rel = abs(got - ref) / abs(ref) if ref else abs(got - ref)
         print(f"{name:40s}  {got:14.8g}  {ref:14.8g}  {rel:.1e}")
     if a.profile:
@@ -197,7 +218,7 @@ def main(argv=None):
 
         pr = cProfile.Profile()
         pr.enable()
-        dg.diagnose(x, t, sigma_ref=0.3, **kw)
+        dg.diagnose(x, t, sigma_ref=sigma_ref, **kw)
         pr.disable()
         pstats.Stats(pr).sort_stats("cumulative").print_stats(30)
 

@@ -381,3 +381,229 @@ def test_offset_estimate_object_and_sign():
     assert set(e.to_dict()) >= {"offset_s", "sd_s"}
     al = align(a, b, offset="auto")
     assert al.offset_applied_s == pytest.approx(e.offset_s, abs=1e-12)
+
+
+# --------------------------------------------------------------------------- the blocked numpy path
+
+
+def _hostile_pair(seed):
+    """Irregular stamps of many kinds: jitter, holes, duplicates, exponential steps, quantised or
+    identical stamps, NaN headings, north crossings, either channel faster."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(30, 1500))
+    pa, pb = rng.choice([0.01, 0.02, 0.1, 0.2, 0.5, 1.0], 2)
+    ta = 1.7e9 * (seed % 2) + np.arange(n) * pa
+    tb = ta[0] + np.arange(max(3, int((ta[-1] - ta[0]) / pb))) * pb + rng.uniform(-2, 2)
+    kind = seed % 6
+    if kind == 1:
+        ta = np.sort(ta + rng.uniform(-0.3, 0.3, ta.size) * pa)
+        tb = np.sort(tb + rng.uniform(-0.3, 0.3, tb.size) * pb)
+    elif kind == 2:
+        for _ in range(int(rng.integers(1, 8))):
+            for arr in ("ta", "tb"):
+                v = ta if arr == "ta" else tb
+                if v.size > 60:
+                    s = int(rng.integers(0, v.size))
+                    v = np.delete(v, np.s_[s:s + int(rng.integers(1, 40))])
+                ta, tb = (v, tb) if arr == "ta" else (ta, v)
+    elif kind == 3:
+        ta = np.sort(np.concatenate([ta, ta[rng.integers(0, ta.size, ta.size // 10)]]))
+        tb = np.cumsum(rng.exponential(pb, tb.size)) + tb[0]
+    elif kind == 4:
+        ta, tb = np.round(ta + 3.3, 2), np.round(tb, 1)
+    elif kind == 5:
+        tb = ta.copy()
+    d = rng.uniform(-1, 1)
+    ha = ship(ta - ta[0] - d) + rng.normal(0, 0.05, ta.size)
+    hb = ship(tb - ta[0]) + rng.normal(0, 0.02, tb.size)
+    if seed % 7 == 3:
+        ha[rng.integers(0, ha.size, 3)] = np.nan
+    return log(ta, ha, "a"), log(tb, hb, "b")
+
+
+def _same_alignment(got, ref):
+    for k in ("x", "t", "heading"):
+        a, b = getattr(got, k), getattr(ref, k)
+        assert a.shape == b.shape and np.array_equal(a.view(np.uint64), b.view(np.uint64)), k
+    assert got.to_dict() == ref.to_dict()
+
+
+@given(st.integers(0, 10_000), st.sampled_from([{}, {"offset": "auto"}, {"offset": 0.37}, {"compensate_rate": False},
+                                                {"tolerance_s": 0.05, "max_gap_s": 2.0}]),
+       st.sampled_from([7, 64, 1 << 16]), st.booleans())
+@settings(max_examples=80, deadline=None)
+def test_blocked_numpy_path_equals_whole_array_path(seed, kw, block, swap):
+    """align's blocked numpy path (sorted stamps: block-wise pairing, rates, compensation and
+    pairwise sums, the offset subtracted element by element) gives the bits of the whole-array
+    path (taken for unsorted stamps), for any block size, summary included."""
+    import headcheck.align as A
+    from headcheck.align import _prep, pairing
+
+    a, b = _hostile_pair(seed)
+    if swap:
+        a, b = b, a
+    mp = pytest.MonkeyPatch()
+    try:
+        mp.setenv("HEADCHECK_JIT", "0")
+        mp.setattr(pairing, "PAIR_BLOCK", block)
+        mp.setattr(A, "PAIR_BLOCK", block)
+        try:
+            got = align(a, b, **kw)
+        except Exception as e:  # noqa: BLE001 - the same failure on both paths
+            got = e
+        mp.setattr(_prep.Prep, "is_sorted", lambda self, t: False)  # the whole-array path
+        try:
+            ref = align(a, b, **kw)
+        except Exception as e:  # noqa: BLE001
+            ref = e
+    finally:
+        mp.undo()
+    if isinstance(ref, Exception):
+        assert type(got) is type(ref) and str(got) == str(ref)
+        return
+    _same_alignment(got, ref)
+
+
+def test_blocked_numpy_path_on_a_long_pair(monkeypatch):
+    """Half a million samples (both paths in several default blocks), with a gap in each channel."""
+    import headcheck.align as A
+    from headcheck.align import _prep
+
+    monkeypatch.setenv("HEADCHECK_JIT", "0")
+    rng = np.random.default_rng(7)
+    ta = 1.7e9 + np.arange(500_000) * 0.01
+    ta = ta[(ta < ta[0] + 1000) | (ta > ta[0] + 1003)]
+    tb = 1.7e9 + np.arange(250_000) * 0.02 + 0.003
+    tb = tb[(tb < tb[0] + 3000) | (tb > tb[0] + 3001)]
+    a = log(ta, ship(ta - ta[0] - 0.05) + rng.normal(0, 0.01, ta.size), "a")
+    b = log(tb, ship(tb - ta[0]) + rng.normal(0, 0.005, tb.size), "b")
+    for kw in ({}, {"offset": "auto"}):
+        got = align(a, b, **kw)
+        with monkeypatch.context() as m:
+            m.setattr(_prep.Prep, "is_sorted", lambda self, t: False)
+            ref = align(a, b, **kw)
+        _same_alignment(got, ref)
+        assert A.PAIR_BLOCK < got.n and len(got.segments) >= 3 and len(got.gaps) == 2
+
+
+@given(st.lists(st.floats(0, 50), min_size=1, max_size=80), st.lists(st.floats(0, 50), min_size=1, max_size=80),
+       st.floats(0.01, 3), st.sampled_from([1, 3, 16]))
+@settings(max_examples=150, deadline=None)
+def test_nearest_blocks_match_brute_force_across_blocks(ts, tf, tol, block):
+    """The block-wise pairing (claimant runs carried over block edges) against nearest's rule,
+    with duplicates in both channels."""
+    from headcheck.align import pairing
+
+    ts, tf = np.sort(np.round(ts, 0)), np.sort(np.round(tf, 0) + 0.5 * (np.arange(len(tf)) % 2))
+    mp = pytest.MonkeyPatch()
+    mp.setattr(pairing, "PAIR_BLOCK", block)
+    try:
+        got = np.full(ts.size, -1)
+        for _a, _b, _p, _d, win, wpick in pairing.nearest_blocks(ts, tf, tol):
+            got[win] = wpick
+    finally:
+        mp.undo()
+    claims = {}
+    for i, s in enumerate(ts):
+        j = int(np.searchsorted(tf, s))
+        cands = [k for k in (j - 1, j) if 0 <= k < tf.size]
+        k = cands[-1] if len(cands) == 2 and abs(tf[cands[-1]] - s) < abs(s - tf[cands[0]]) else cands[0]
+        d = abs(s - tf[k])
+        if d <= tol and (k not in claims or (d, i) < claims[k]):
+            claims[k] = (d, i)
+    want = np.full(ts.size, -1)
+    for k, (_, i) in claims.items():
+        want[i] = k
+    np.testing.assert_array_equal(got, want)
+
+
+@given(st.integers(0, 2**31 - 1), st.sampled_from([0.0, 0.0123, -3.3, 1e-9]))
+@settings(max_examples=100, deadline=None)
+def test_exact_helpers_equal_numpy(seed, shift):
+    """The fast exact helpers of the numpy path against the numpy expressions they replace:
+    searchsorted on shifted stamps, partial unwraps, interpolation of the unwrapped heading,
+    pairwise sums fed in pieces, the counting median, rates and gradients at indices, the
+    faster channel's counts."""
+    from headcheck.align import _fast, gaps, offset, pairing, rate
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 400))
+    t = np.sort([rng.uniform(0, 100, n), np.round(np.cumsum(rng.exponential(1, n)), 1), 1.7e9 + np.arange(n) * 0.1,
+                 np.cumsum(rng.choice([0.01, 0.01, 0.011, 2.0, 0.0], n))][seed % 4])
+    h = [np.mod(np.cumsum(rng.normal(0, 90, n)), 360), rng.choice([0.0, -0.0, 180.0, 359.9, np.nan, 1.0], n)][seed % 2]
+    q = np.concatenate([rng.uniform(t[0] - 2, t[-1] + 2, 60), t[rng.integers(0, n, 20)], [np.nan]])
+    tv = t - shift
+    for side in ("left", "right"):
+        r, (vl, vr) = _fast.search_sorted(t, q, side, shift, values=True)
+        want = np.searchsorted(tv, q, side)
+        np.testing.assert_array_equal(r, want)
+        np.testing.assert_array_equal(vl, tv[np.maximum(want - 1, 0)])
+        np.testing.assert_array_equal(vr, tv[np.minimum(want, n - 1)])
+    u = np.unwrap(h, period=360.0)
+    J = _fast.unwrap_jumps(h)
+    a0 = int(rng.integers(0, n))
+    b0 = int(rng.integers(a0, n + 1))
+    assert np.array_equal(_fast.unwrap_slice(h, J, a0, b0).view(np.uint64), u[a0:b0].view(np.uint64))
+    idx = np.sort(rng.integers(0, n, 30))
+    for inc in (False, True):
+        assert np.array_equal(_fast.unwrap_take(h, J, idx, inc).view(np.uint64), u[idx].view(np.uint64))
+    qs = np.sort(q[:-1])
+    want = np.interp(qs, t, u)
+    for chunk in (offset._INTERP_CHUNK, 7):  # whole, and in pieces
+        mp = pytest.MonkeyPatch()
+        mp.setattr(offset, "_INTERP_CHUNK", chunk)
+        try:
+            got = offset.interp_unwrapped(qs, t, h, J, increasing=True)
+        finally:
+            mp.undo()
+        assert np.array_equal(np.isnan(got), np.isnan(want))
+        assert np.array_equal(got[~np.isnan(want)].view(np.uint64), want[~np.isnan(want)].view(np.uint64))
+    v = rng.normal(0, 1, int(rng.integers(0, 3000))) * 10.0 ** rng.uniform(-8, 8)
+    s = _fast.TreeSum(v.size, leaf=int(rng.integers(128, 1000)))
+    for i in range(0, v.size, 97):
+        s.add(v[i:i + 97])
+    assert s.result() == float(np.sum(v))
+    tl = np.concatenate([t, t[-1] + np.cumsum(rng.choice([0.1, 0.1, 0.2], 5000))])  # above the counting size
+    assert gaps.median_period(tl, shift) == np.median(np.diff(tl - shift))
+    assert all(np.array_equal(x, y) for x, y in zip(gaps.gap_intervals(tl, 0.15, shift), gaps.gap_intervals(tl - shift, 0.15)))
+    ug = np.nan_to_num(u)
+    p, mg = float(rng.choice([0.02, 0.1, 0.5])), float(rng.choice([0.06, 0.3, 3.0]))
+    om, ok, sp = rate.central_rate(t, ug, mg, period=p)
+    big = gaps.gap_intervals(t, mg)[2]
+    for ii in (idx, np.unique(idx), np.arange(n // 3, n // 3 + n // 2)):
+        o2, k2, s2 = rate.central_rate_at(t, lambda i: ug[i], ii, mg, p, big)
+        assert np.array_equal(om[ii], o2) and np.array_equal(ok[ii], k2) and np.array_equal(sp[ii], s2)
+    assert np.array_equal(rate.gradient(ug, t)[idx], rate.gradient_at(lambda i: ug[i], t, idx, rate.is_uniform(t)),
+                          equal_nan=True)
+    used = rng.random(n) < 0.5
+    gs, ge = np.sort(rng.uniform(0, 100, 2)), None
+    ge = gs + rng.uniform(0, 5, 2)
+    st_ = pairing.faster_status(tv, used, float(tv[0] + 1), float(tv[-1] - 1), gs, ge)
+    assert pairing.faster_counts(t, used, float(tv[0] + 1), float(tv[-1] - 1), gs, ge, shift) == (
+        int(np.count_nonzero(st_ == 0)), pairing.count_status(st_))
+
+
+def test_offset_estimate_imports_no_scipy():
+    """numpy's FFT: scipy.fft costs ~0.2 s to import per process."""
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np; from headcheck.align.offset import estimate_offset_arrays as e; t = np.arange(0, 600, 0.1); "
+            "h = (100 + 20 * np.sin(t / 15)) % 360; e(t, np.roll(h, 3), t, h); "
+            "assert 'scipy' not in sys.modules, sorted(m for m in sys.modules if m.startswith('scipy'))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       env={**__import__("os").environ, "HEADCHECK_JIT": "0"})
+    assert r.returncode == 0, r.stderr
+
+
+def test_search_sorted_extreme_stamps():
+    """Denormal spans, infinite and NaN keys: the guesses fail and numpy's answer is searched."""
+    from headcheck.align import _fast
+
+    t = np.array([0.0, 5e-324, 1e308])
+    q = np.array([0.0, np.inf, -np.inf, np.nan, 5e-324, 1e308])
+    for side in ("left", "right"):
+        for shift in (0.0, 1e-300, -2.0):
+            np.testing.assert_array_equal(_fast.search_sorted(t, q, side, shift), np.searchsorted(t - shift, q, side))
+            np.testing.assert_array_equal(_fast.search_sorted(t[:2], q, side, shift),
+                                          np.searchsorted(t[:2] - shift, q, side))

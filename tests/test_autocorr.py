@@ -45,6 +45,9 @@ def test_autocovariance_matches_direct_sums(n, segs, maxlag):
     # demean=False takes x as centred
     np.testing.assert_allclose(ac.autocovariance(x - mean, maxlag, segs, demean=False), want,
                                rtol=0, atol=1e-12 * want[0])
+    # ... or x - shift: the subtraction is done while the transform reads x, the same numbers
+    np.testing.assert_array_equal(ac.autocovariance(x, maxlag, segs, demean=False, shift=mean),
+                                  ac.autocovariance(x - mean, maxlag, segs, demean=False))
 
 
 def test_many_short_segments_packed_equal_direct_sums():
@@ -61,6 +64,8 @@ def test_many_short_segments_packed_equal_direct_sums():
     got = ac.autocovariance(d, 40, segs, demean=False)
     want = direct_acov(d, segs, 40)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * want[0])
+    np.testing.assert_array_equal(ac.autocovariance(d + 2.5, 40, segs, demean=False, shift=2.5),
+                                  ac.autocovariance((d + 2.5) - 2.5, 40, segs, demean=False))
 
 
 def test_autocovariance_ignores_samples_outside_segments():
@@ -177,3 +182,49 @@ def test_bad_segments_are_refused():
         ac.autocovariance(x, 3, [(0, 6), (5, 10)])
     with pytest.raises(HeadcheckError, match="unknown kind"):
         ac.integrated_time(x + np.arange(10), kind="median")
+
+
+def test_fast_len_is_the_smallest_5_smooth_length():
+    def smooth(v):
+        for p in (2, 3, 5):
+            while v % p == 0:
+                v //= p
+        return v == 1
+    for n in list(range(1, 400)) + [2_160_001, 2_700_001, 4_320_001]:
+        m = ac.fast_len(n)
+        assert m >= n and smooth(m)
+        assert not any(smooth(v) for v in range(n, m))  # nothing smaller in between
+
+
+def test_coarse_long_lags_keep_the_sums_and_the_window_of_the_full_computation():
+    """coarse_beyond=K: lags past K from block means. On white noise + a short AR(0.99) + a
+    slow sinusoid carrying half the variance (Sokal's window on rho^2 closes only at ~51 000
+    lags, rho stays large to ~36 000): the first K lags are exact, the others within the
+    estimator's own noise (5 / sqrt(n) of gamma(0)), and the statistics the error law takes from
+    them -- Sokal's window, sum rho^4 over all lags, where |rho| first drops below 0.05 -- are
+    those of the full computation (the crossing within the noise over the slope of rho)."""
+    rng = np.random.default_rng(87)
+    n = 600_000
+    k = np.arange(n)
+    d = (rng.standard_normal(n) + 0.3 * ar1(rng, 0.99, n)
+         + 1.5 * np.sin(2 * np.pi * k / 150_000 + 0.3))
+    d -= d.mean()
+    K = 1 << 14
+    full = ac.autocovariance(d, n // 4, demean=False)
+    co = ac.autocovariance(d, n // 4, demean=False, need=lambda r: r.size + 1, coarse_beyond=K)
+    assert co.size == full.size
+    np.testing.assert_allclose(co[: K + 1], full[: K + 1], rtol=0, atol=1e-12 * full[0])
+    assert np.max(np.abs(co[K + 1 :] - full[K + 1 :])) < 5 / math.sqrt(n) * full[0]
+    assert np.max(np.abs(co[K + 1 :] - full[K + 1 :])) > 0  # the coarse path was taken
+    rf, rc = full / full[0], co / co[0]
+    wf, wc = ac.sokal_window(rf * rf), ac.sokal_window(rc * rc)
+    assert wf.converged and wf.window > 3 * K  # the window lies in the coarse lags
+    assert (wc.window, wc.converged) == (wf.window, wf.converged)
+    assert wc.tau == pytest.approx(wf.tau, rel=1e-4)
+    assert np.sum(rc[1:] ** 4) == pytest.approx(np.sum(rf[1:] ** 4), rel=1e-4)
+    cf, cc = (int(np.nonzero(np.abs(r) < 0.05)[0][0]) for r in (rf, rc))
+    assert cf > K and abs(cc - cf) < 200  # noise 1/sqrt(n) over the slope 2e-5 per lag: ~60
+    # a rule decided within K exact lags never uses the block means
+    ex = ac.autocovariance(d, n // 4, demean=False, need=lambda r: 0, coarse_beyond=K)
+    assert ex.size <= K + 1
+    np.testing.assert_allclose(ex, full[: ex.size], rtol=0, atol=1e-12 * full[0])

@@ -439,12 +439,35 @@ def test_sine_fits_match_lstsq():
     cs = []
     for p in periods:
         cs += [np.cos(2 * np.pi / p * tc), np.sin(2 * np.pi / p * tc)]
-    (c0, s0), (c1, s1) = fit_sines_both(x, t, periods)
-    for trend, coef, sines in ((False, c0, s0), (True, c1, s1)):
+    (c0, r0), (c1, r1) = fit_sines_both(x, t, periods)
+    for trend, coef, res in ((False, c0, r0), (True, c1, r1)):
         X = np.column_stack([np.ones(n)] + ([tc / np.ptp(t)] if trend else []) + cs)
         want, *_ = np.linalg.lstsq(X, x, rcond=None)  # SVD solution, independent of the code
         np.testing.assert_allclose(coef, want, rtol=1e-9, atol=1e-12)
-        np.testing.assert_allclose(sines, X[:, X.shape[1] - 4 :] @ want[-4:], atol=1e-10)
+        # the residual: x minus the sinusoids only (the mean and trend stay in it)
+        np.testing.assert_allclose(res, x - X[:, X.shape[1] - 4 :] @ want[-4:], atol=1e-10)
+
+
+@pytest.mark.parametrize("case", ["uniform", "jitter", "gaps", "slow"])
+def test_cos_sin_by_angle_addition_equals_numpy(case):
+    """The anchored Taylor steps give np.cos / np.sin of w tc to rounding, and the direct
+    functions where a step would be too long (a gap, slow sampling)."""
+    from headcheck.diagnostics._run import ANCHOR, cos_sin
+
+    rng = np.random.default_rng(86)
+    L = 64 * ANCHOR
+    dt = {"uniform": 0.02, "jitter": 0.02, "gaps": 0.02, "slow": 10.0}[case]
+    t = 1.7e9 + np.arange(L) * dt
+    if case == "jitter":
+        t += rng.uniform(-0.004, 0.004, L)
+    if case == "gaps":
+        t[L // 3 :] += 3600.0
+    tc = t - 1.7e9 - 5000.0
+    for w in (2 * np.pi / P_S, 2 * np.pi / 86400.0, 2 * np.pi / 7.0):
+        c, s, work = np.empty(L), np.empty(L), np.empty(L)
+        cos_sin(work, tc, w, c, s)
+        np.testing.assert_allclose(c, np.cos(w * tc), rtol=0, atol=2e-14)
+        np.testing.assert_allclose(s, np.sin(w * tc), rtol=0, atol=2e-14)
 
 
 @pytest.mark.parametrize("n,rate", [(3, 1.0), (1000, 0.7), (100_003, 100.0)])
@@ -588,6 +611,7 @@ def test_distribution_functions_equal_scipy():
 
 
 def test_diagnose_imports_no_heavy_statistics_package():
+    """Nor scipy.fft (~0.2 s of import): the transforms are numpy.fft."""
     import subprocess
     import sys
 
@@ -595,7 +619,7 @@ def test_diagnose_imports_no_heavy_statistics_package():
             "x = np.random.default_rng(0).standard_normal(20_000)\n"
             "dg.diagnose(x, np.arange(x.size) * 0.5, sigma_ref=0.3)\n"
             "print(sorted(m for m in ('statsmodels', 'scipy.stats', 'scipy.signal', 'allantools',"
-            " 'pandas') if m in sys.modules))")
+            " 'pandas', 'scipy.fft') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env={**__import__("os").environ, "HEADCHECK_JIT": "0"})
     assert out.stdout.strip() == "[]"
@@ -777,3 +801,87 @@ def test_stationarity_fused_passes_equal_direct_numpy(many):
         assert st_.segment_vars[j] == pytest.approx(x[idx].var(ddof=1), rel=1e-10)
     idx = np.concatenate([np.arange(a, b) for a, b in segs])
     assert st_.trend_slope == pytest.approx(np.polyfit(t[idx] - t[0], x[idx], 1)[0], rel=1e-8)
+
+
+def test_error_law_long_lags_from_block_means_equal_the_full_computation(monkeypatch):
+    """A Schuler oscillation dominating x (as on the 12 h bench pair): Sokal's window on the law's
+    rho^2 never closes, so tau4 sums rho^4 over all n/4 lags and the normality test's stride is
+    where |rho| first drops below 0.05 (~P/4). The lags beyond LAW_EXACT_LAGS come from block
+    means; the kurtosis sd and the law are those of the all-lags exact computation, the stride
+    within a few lags (the estimation noise over the slope of rho)."""
+    import importlib
+
+    law_mod = importlib.import_module("headcheck.diagnostics.law")
+    rng = np.random.default_rng(88)
+    n, rate = 600_000, 50.0
+    t = np.arange(n) / rate
+    x = 0.012 * rng.standard_normal(n) + 0.03 * np.sin(2 * np.pi * t / P_S + 0.7)
+    fast = dg.error_law(x, sigma_ref=0.005)
+    monkeypatch.setattr(law_mod, "LAW_EXACT_LAGS", 10**9)  # no lazy tries: every lag exact
+    full = dg.error_law(x, sigma_ref=0.005)
+    assert full.decimation > 16_384  # the crossing lies in the block-mean lags
+    assert fast.n_eff_kurtosis == pytest.approx(full.n_eff_kurtosis, rel=1e-4)
+    assert fast.excess_kurtosis_sd == pytest.approx(full.excess_kurtosis_sd, rel=1e-4)
+    assert fast.g_t_sd == pytest.approx(full.g_t_sd, rel=1e-4)
+    assert (fast.tested_law, fast.recommended_model) == (full.tested_law, full.recommended_model)
+    assert abs(fast.decimation - full.decimation) <= 100
+    assert fast.excess_kurtosis == full.excess_kurtosis  # the moments do not depend on lags
+
+
+def test_time_bins_of_ordered_stamps_equal_the_bincount_rule():
+    """_bins on ordered stamps (binary search of the edges, reduceat) puts every sample in bin
+    floor((t - t0) / delta), as the weighted bincount does: the same counts, the same means to
+    rounding; stamps on a grid put many samples exactly on an edge, repeats and gaps leave
+    empty bins."""
+    import importlib
+
+    pm = importlib.import_module("headcheck.diagnostics.periodic")
+    from headcheck.diagnostics._run import Run
+
+    rng = np.random.default_rng(89)
+    for case in range(30):
+        n = int(rng.integers(10, 20_000))
+        t = 1.7e9 + np.cumsum(rng.choice([0.02, 0.1, 5.0, 0.0], n, p=[0.9, 0.05, 0.03, 0.02]))
+        if case % 2 == 0:
+            t = np.round(t / 0.01) * 0.01
+        x = rng.standard_normal(n)
+        delta = float(rng.choice([0.04, 0.1, 0.5, P_S / 32]))
+        xb, tb, cnt = pm._bins(Run(x, None, t, need_t=True), delta)
+        b = ((t - t[0]) / delta).astype(np.int64)
+        c = np.bincount(b).astype(float)
+        keep = c > 0
+        np.testing.assert_array_equal(cnt, c[keep])
+        np.testing.assert_allclose(xb, np.bincount(b, weights=x)[keep] / c[keep], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(tb, np.bincount(b, weights=t)[keep] / c[keep], rtol=1e-14)
+
+
+@pytest.mark.parametrize("segments", [None, [(0, 120_000), (120_400, 300_000)]])
+def test_trend_acf_from_the_pieces_equals_the_direct_one(monkeypatch, segments):
+    """The trend test's residual autocovariance derived from the pieces' one (totals, edge
+    sums and the cut pairs) gives the stationarity numbers of the direct computation on the
+    detrended series; jittered stamps leave a bound above the tolerance and take the direct
+    path."""
+    import importlib
+
+    stm = importlib.import_module("headcheck.diagnostics.stationarity")
+    rng = np.random.default_rng(90)
+    n = 300_000
+    t = 1000.0 + np.arange(n) * 0.1
+    x = ar1(rng, 0.9, n) + 0.5 * rng.standard_normal(n) + 2e-5 * (t - t[0]) + 3.0
+    taken = []
+    real = stm._shared_ge
+    monkeypatch.setattr(stm, "_shared_ge", lambda *a: taken.append(real(*a)) or taken[-1])
+    fast = dg.stationarity(x, t, segments=segments).to_dict()
+    assert taken and taken[-1] is not None  # the derived path was used
+    monkeypatch.setattr(stm, "SHARED_GE_TOL", -1.0)  # every bound too large: the direct path
+    direct = dg.stationarity(x, t, segments=segments).to_dict()
+    assert taken[-1] is None
+    assert fast["p_trend"] < 1e-6  # a real trend: the slope terms matter
+    for k in direct:
+        _assert_close(fast[k], direct[k], k)
+    # stamps with 3 ms jitter and a large trend: the jitter bound refuses the derived path
+    monkeypatch.undo()
+    monkeypatch.setattr(stm, "_shared_ge", lambda *a: taken.append(real(*a)) or taken[-1])
+    tj = t + rng.uniform(-0.003, 0.003, n)
+    dg.stationarity(x + 1e-3 * (t - t[0]), tj, segments=segments)
+    assert taken[-1] is None

@@ -25,6 +25,8 @@ import math
 
 import numpy as np
 
+from .stats.autocorr import fast_len
+
 
 class BlockMoments:
     """(n, mean, M2) of consecutive blocks of ``block`` pairs (the last one partial)."""
@@ -143,11 +145,9 @@ class LagSums:
         # pairs (earlier z[j], later y[i]) with j = i + T - h >= 0: i >= max(0, h - T)
         i0 = np.maximum(h - T, 0)
         ok = i0 < n
-        from scipy import fft as sfft
-
-        m = sfft.next_fast_len(z.size + n, real=True)
+        m = fast_len(z.size + n)
         # corr[h] = sum_i y_i z_{i + T - h}
-        R = sfft.irfft(sfft.rfft(y, m) * np.conj(sfft.rfft(z, m)), m)
+        R = np.fft.irfft(np.fft.rfft(y, m) * np.conj(np.fft.rfft(z, m)), m)
         idx = (-(T - h)) % m
         P = np.where(ok, R[idx], 0.0)
         cy = np.concatenate([[0.0], np.cumsum(y)])

@@ -577,9 +577,6 @@ def _analyze_config(args, run_groups):
 
 
 def cmd_analyze(args, run_groups):
-    from ._lazy import prefetch
-
-    prefetch("scipy.special", "headcheck.diagnostics")  # needed later: imported while the logs are parsed
     cfg = _analyze_config(args, run_groups)
     if args.pdf and not args.out:
         raise HeadcheckError("--pdf needs --out DIR (the folder of report.html and report.pdf)")

@@ -40,10 +40,17 @@ stamp-mismatch compensation), :mod:`~headcheck.align.offset` (clock offset),
 Implementation note: on arrays of 200 000 samples and more, unwrap, wrap180, the pairing with
 its accounting, rates and compensation, and the offset estimate's interpolation run as numba
 kernels (:mod:`headcheck.kernels`) that reproduce the numpy code here bit for bit where
-tests/test_kernels.py says so; the numpy code (blocked or sparse, small temporaries) is the
-fallback. Unless the offset must be applied first (``offset="auto"``), the offset estimate runs
-on a worker thread beside the pairing; derived arrays (median periods, gaps, the reference
-unwrap) are computed once per call and shared by both.
+tests/test_kernels.py says so. Without them (no compiled cache, ``HEADCHECK_JIT=0``) sorted
+stamps take the blocked numpy path (:func:`_pairs_blocked`): the pairing rule, rates and
+compensation block by block (:data:`~headcheck.align._fast.PAIR_BLOCK` samples), indices guessed
+from the mean step and checked exactly (:func:`~headcheck.align._fast.search_sorted`), the
+unwrapped reference only where a rate looks (:func:`~headcheck.align._fast.unwrap_jumps`), an
+applied offset subtracted element by element (no shifted copy of the tested stamps) and numpy's
+pairwise sums rebuilt from blocks (:class:`~headcheck.align._fast.TreeSum`): the same bits as the
+whole-array numpy code (:func:`_pairs_numpy`), which unsorted stamps and interpolation take.
+Unless the offset must be applied first (``offset="auto"``), the offset estimate runs on a
+worker thread beside the pairing; derived arrays (median periods, gaps, sortedness, the
+reference unwrap or its jumps) are computed once per call and shared by both.
 """
 
 from __future__ import annotations
@@ -58,6 +65,7 @@ from ..errors import InputError
 from ..readers import HeadingLog
 from ..stats import Moments
 from . import gaps, offset, pairing, rate
+from ._fast import PAIR_BLOCK, TreeSum, search_sorted, unwrap_slice, unwrap_take, wrap180_owned
 from ._prep import Prep
 from .correction import apply_correction, read_correction, resolve_table
 from .gaps import GAP_PERIODS
@@ -212,7 +220,10 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
         applied = 0.0 if offset == "none" else float(offset)
         pending = _start(estimate)  # it begins with the tested channel's period ...
         prep.period(reference.t)  # ... while this thread takes the reference's
-        prep.unwrap(reference.heading)
+        if kernels.get(tested.t.size + reference.t.size) is None:
+            prep.jumps(reference.heading)  # the numpy paths unwrap only where they look
+        else:
+            prep.unwrap(reference.heading)
     try:
         return _align_pairs(tested, reference, ht, applied, pending, prep, tolerance_s=tolerance_s,
                             max_gap_s=max_gap_s, interpolate=interpolate, compensate_rate=compensate_rate,
@@ -239,9 +250,11 @@ def _start(fn):
 class _Geometry:
     """Which channel is slower, tolerance, gap threshold and overlap of one pairing."""
 
-    def __init__(self, tested, reference, tt, ht, prep, tolerance_s, max_gap_s, applied):
+    def __init__(self, tested, reference, tt, ht, prep, tolerance_s, max_gap_s, applied, shift=0.0):
+        # the tested stamps are tt - shift (shift: an applied offset not yet subtracted)
         tr = reference.t
-        self.p_t, self.p_r = prep.period(tt), prep.period(tr)
+        self.shift = shift
+        self.p_t, self.p_r = prep.period(tt, shift), prep.period(tr)
         self.slow_is_tested = self.p_t > self.p_r
         p_fast, p_slow = (self.p_r, self.p_t) if self.slow_is_tested else (self.p_t, self.p_r)
         self.tol = pairing.tolerance(p_fast, tolerance_s)
@@ -249,16 +262,19 @@ class _Geometry:
         if not (self.tol >= 0 and self.max_gap > 0):
             raise ValueError("tolerance_s must be >= 0 and max_gap_s > 0")
         tol = self.tol
-        self.lo = max(tt[0], tr[0]) - tol
-        self.hi = min(tt[-1], tr[-1]) + tol
-        if self.hi < self.lo + tol * 2 or (tt[-1] < tr[0] - tol) or (tr[-1] < tt[0] - tol):
+        tt0, tt1 = tt[0] - shift, tt[-1] - shift
+        self.lo = max(tt0, tr[0]) - tol
+        self.hi = min(tt1, tr[-1]) + tol
+        if self.hi < self.lo + tol * 2 or (tt1 < tr[0] - tol) or (tr[-1] < tt0 - tol):
             raise InputError(f"{tested.path} vs {reference.path}",
-                             f"no time overlap: tested {tt[0]:.3f}..{tt[-1]:.3f} s, reference {tr[0]:.3f}..{tr[-1]:.3f} s"
+                             f"no time overlap: tested {tt0:.3f}..{tt1:.3f} s, reference {tr[0]:.3f}..{tr[-1]:.3f} s"
                              + (f" (after applied offset {applied:+.3f} s)" if applied else ""))
         if self.slow_is_tested:
             self.ts, self.hs, self.tf, self.hf = tt, ht, tr, reference.heading
+            self.shift_s, self.shift_f = shift, 0.0
         else:
             self.ts, self.hs, self.tf, self.hf = tr, reference.heading, tt, ht
+            self.shift_s, self.shift_f = 0.0, shift
         self.names = ("tested", "reference") if self.slow_is_tested else ("reference", "tested")
 
 
@@ -266,22 +282,27 @@ def _align_pairs(tested, reference, ht, applied, pending, prep, *, tolerance_s, 
                  compensate_rate, est):
     """The pairing part of :func:`align`, for a given applied offset; ``est`` is the offset
     estimate, or None while ``pending`` (an executor from _start) computes it."""
-    tt = tested.t if applied == 0.0 else tested.t - applied  # t - 0.0 == t, bit for bit
+    K = kernels.get(tested.t.size + reference.t.size)
+    # numpy on sorted stamps: the blocked path, which subtracts the offset element by element
+    blocked = K is None and not interpolate and prep.is_sorted(tested.t) and prep.is_sorted(reference.t)
+    shift = applied if blocked else 0.0
+    tt = tested.t if (applied == 0.0 or blocked) else tested.t - applied  # t - 0.0 == t, bit for bit
     tr = reference.t
-    G = _Geometry(tested, reference, tt, ht, prep, tolerance_s, max_gap_s, applied)
+    G = _Geometry(tested, reference, tt, ht, prep, tolerance_s, max_gap_s, applied, shift)
     ts, tf, max_gap = G.ts, G.tf, G.max_gap
-    u_ref = prep.unwrap(reference.heading)
     comp = bool(compensate_rate and not interpolate)
-    K = kernels.get(ts.size + tf.size)
     P = None
-    if K is not None and not interpolate and tr.size > 1:
+    if blocked:
+        P = _pairs_blocked(G, tr, reference.heading, prep, compensate=comp)
+    elif K is not None and not interpolate and tr.size > 1:
+        u_ref = prep.unwrap(reference.heading)
         P = _pairs_fused(K, G, tr, u_ref, p_r=prep.period(tr), big=prep.gaps(tr, max_gap)[2], compensate=comp)
         if P is not None:  # pairing.pair_samples marks in_gap itself on the numpy path
             pairing.mark_in_gap(P["status_s"], ts, *prep.gaps(tf, max_gap)[:2])
+        del u_ref
     if P is None:
-        P = _pairs_numpy(G, tr, u_ref, interpolate=interpolate, p_r=prep.period(tr), compensate=comp,
-                         gaps_f=prep.gaps(tf, max_gap)[:2])
-    del u_ref
+        P = _pairs_numpy(G, tr, prep.unwrap(reference.heading), interpolate=interpolate, p_r=prep.period(tr),
+                         compensate=comp, gaps_f=prep.gaps(tf, max_gap)[:2])
     if P["n"] == 0:
         raise InputError(f"{tested.path} vs {reference.path}",
                          f"no sample pairs within tolerance {G.tol:.4g} s (median periods: tested {G.p_t:.4g} s, "
@@ -289,7 +310,7 @@ def _align_pairs(tested, reference, ht, applied, pending, prep, *, tolerance_s, 
     used, rejected = _accounting(K, G, P, prep, tested, reference)
     gap_list = _gap_report(G, prep, tt, tr)
     tp = P["tp"]
-    segs = gaps.segments(tp, max_gap, [prep.gaps(ts, max_gap)[:2], prep.gaps(tf, max_gap)[:2]])
+    segs = gaps.segments(tp, max_gap, [prep.gaps(ts, max_gap, G.shift_s)[:2], prep.gaps(tf, max_gap, G.shift_f)[:2]])
     prep = None
     est, est_sd = pending.future.result() if est is None else est
     sync = None
@@ -312,14 +333,12 @@ def _align_pairs(tested, reference, ht, applied, pending, prep, *, tolerance_s, 
 def _accounting(K, G, P, prep, tested, reference):
     """Samples used per channel, and the reader's rejections plus the alignment's, by reason."""
     ts, tf = G.ts, G.tf
-    gs_s, ge_s, _ = prep.gaps(ts, G.max_gap)
+    gs_s, ge_s, _ = prep.gaps(ts, G.max_gap, G.shift_s)
     if K is not None:
         used_f, *c = K.status_counts(tf, P["used_f"], G.lo, G.hi, gs_s, ge_s)
         cnt_f = {name: int(v) for name, v in zip(pairing.STATUS.values(), c) if v}
     else:
-        st_f = pairing.faster_status(tf, P["used_f"], G.lo, G.hi, gs_s, ge_s)
-        cnt_f, used_f = pairing.count_status(st_f), int(np.count_nonzero(st_f == 0))
-        del st_f
+        used_f, cnt_f = pairing.faster_counts(tf, P["used_f"], G.lo, G.hi, gs_s, ge_s, G.shift_f)
     cnt_s, used_s = pairing.count_status(P["status_s"]), int(P["n"])
     names = G.names
     cnt = {names[0]: cnt_s, names[1]: cnt_f}
@@ -342,8 +361,8 @@ def gap_record(channel, start, end, period) -> dict:
 def _gap_report(G, prep, tt, tr):
     """The gaps of both channels within the overlap, sorted by start."""
     out = []
-    for name, t, p in (("tested", tt, G.p_t), ("reference", tr, G.p_r)):
-        gs, ge, _ = prep.gaps(t, G.max_gap)
+    for name, t, p, sh in (("tested", tt, G.p_t, G.shift), ("reference", tr, G.p_r, 0.0)):
+        gs, ge, _ = prep.gaps(t, G.max_gap, sh)
         for a, b in zip(gs, ge):
             if b < G.lo or a > G.hi:
                 continue
@@ -378,6 +397,207 @@ def _pairs_fused(K, G, tr, u_ref, *, p_r, big, compensate):
     return dict(n=m, status_s=status, used_f=used_f, x=x[:m], tp=tp[:m], h_ref=href[:m],
                 n_comp=n_comp, noise_factor=(noise / n_comp) if n_comp else None, wfactor=None,
                 dt_mean=(dts / m) if m else None, dt_max=dtmax if m else None, sync=sync)
+
+
+def _pairs_blocked(G, tr, hr, prep, *, compensate):
+    """The numpy path of the nearest pairing on sorted stamps, block by block: the same pairs,
+    rates, compensation and sums as :func:`_pairs_numpy` (bit for bit), with temporaries of a
+    block: besides the outputs (x, t, heading, and the reference rate kept for the sync share)
+    only the status codes and the faster samples' used flags are full-size; no unwrapped or
+    shifted copy, no index arrays.
+
+    Pass 1 takes the pairs from :func:`pairing.nearest_blocks` (the pairing rule) into the
+    status codes and used flags and counts the pairs whose rate window is valid
+    (:func:`rate.central_rate_at`), so that the sizes of the sums are known; pass 2 reads the
+    pairs back, computes x, t, the reference heading and rate, the compensation
+    (:func:`rate.mismatch_correction`) and feeds the sums of dt and of the noise terms to
+    :class:`~._fast.TreeSum` (numpy's pairwise sums of the whole arrays, bit for bit).
+    """
+    ts, hs, tf, hf = G.ts, G.hs, G.tf, G.hf
+    sh_s, sh_f = G.shift_s, G.shift_f
+    sit = G.slow_is_tested
+    ns, nf = ts.size, tf.size
+    max_gap = G.max_gap
+    p_r = prep.period(tr)
+    big = prep.gaps(tr, max_gap)[2]
+    jumps = prep.jumps(hr)
+
+    def u_at(i):  # increasing indices or a slice
+        if isinstance(i, slice):
+            return unwrap_slice(hr, jumps, i.start, i.stop)
+        return unwrap_take(hr, jumps, i, increasing=True)
+
+    # pass 1: the pairs, kept as the status of the slower samples (0: paired) and the faster
+    # samples used: both increase together (each pair's faster sample is its own, and the
+    # picks of sorted stamps do not decrease), so pass 2 reads the pairs back from them
+    status = np.full(ns, 3, dtype=np.int8)
+    used_f = np.zeros(nf, dtype=bool)
+    m = n_comp = 0
+    s_first = s_last = -1
+    # sorted stamps: the slower samples outside [lo, hi] are a head [0, i_lo) and a tail [i_hi, ns)
+    i_lo = int(search_sorted(ts, np.array([G.lo]), "left", sh_s)[0])
+    i_hi = int(search_sorted(ts, np.array([G.hi]), "right", sh_s)[0])
+    status[:i_lo] = 1
+    status[i_hi:] = 1
+    for a, b, _pick, _dist, win, wpick in pairing.nearest_blocks(ts, tf, G.tol, sh_f, sh_s):
+        if not win.size:
+            continue
+        if int(win[0]) < i_lo or int(win[-1]) >= i_hi:
+            keep = (win >= i_lo) & (win < i_hi)  # winners outside [lo, hi] pair with nothing
+            sel, jf = win[keep], wpick[keep]
+        else:
+            sel, jf = win, wpick
+        if compensate:
+            n_comp += int(np.count_nonzero(rate.central_rate_at(tr, None, jf if sit else sel, max_gap, p_r, big)[1]))
+        if sel.size and int(sel[-1]) - int(sel[0]) == sel.size - 1:
+            status[int(sel[0]):int(sel[-1]) + 1] = 0
+        else:
+            status[sel] = 0
+        used_f[jf] = True
+        if sel.size:
+            s_first = int(sel[0]) if s_first < 0 else s_first
+            s_last = int(sel[-1])
+        m += sel.size
+    pairing.mark_in_gap(status, ts, *prep.gaps(tf, max_gap, sh_f)[:2], shift=sh_s)
+    comp = bool(compensate and m)
+
+    # pass 2: values
+    x_out, tp_out, rr = np.empty(m), np.empty(m), np.empty(m)
+    # the reference headings: a view where every slower (reference) sample of a range paired
+    contiguous = not sit and m > 0 and s_last - s_first == m - 1
+    h_out = None if contiguous else np.empty(m)
+    dt_full = None if comp else np.empty(m)  # e = dt everywhere when not compensating
+    nok_pos, nok_dt = [], []
+    s_dt, s_noise = TreeSum(m), TreeSum(n_comp)
+    dtmax = 0.0
+    uniform = None
+    c1 = 0
+    f_cur = 0
+    for a in range(0, ns, PAIR_BLOCK):
+        sel = np.flatnonzero(status[a:a + PAIR_BLOCK] == 0)
+        if not sel.size:
+            continue
+        sel += a
+        c0, c1 = c1, c1 + sel.size
+        jf, f_cur = _next_used(used_f, f_cur, sel.size)
+        run = int(sel[-1]) - int(sel[0]) == sel.size - 1  # a range of slower samples: slices
+        ss = slice(int(sel[0]), int(sel[-1]) + 1) if run else sel
+        tp = tp_out[c0:c1]
+        # (np.take into the outputs: mode="clip" only spares numpy's buffered copy; the
+        # indices are in range)
+        if sit:  # t of a pair: the slower (tested) stamp; reference heading: the faster's
+            ts_sel = tp
+            ts_sel[:] = ts[ss]
+            if sh_s != 0.0:
+                ts_sel -= sh_s
+            tf_j = tf[jf]
+            hs_sel = hs[ss]
+            hv = np.take(hf, jf, out=h_out[c0:c1], mode="clip") if h_out is not None else hf[jf]
+        else:  # t of a pair: the faster (tested) stamp; reference heading: the slower's
+            ts_sel = ts[ss]
+            tf_j = np.take(tf, jf, out=tp, mode="clip")
+            if sh_f != 0.0:
+                tf_j -= sh_f
+            hs_sel = hs[ss] if h_out is None else np.take(hs, sel, out=h_out[c0:c1], mode="clip")
+            hv = hf[jf]
+        dt = np.subtract(ts_sel, tf_j)  # slow - fast
+        if not sit:
+            np.negative(dt, out=dt)  # tested (fast) - reference (slow)
+        x = x_out[c0:c1]
+        np.subtract(hs_sel, hv, out=x) if sit else np.subtract(hv, hs_sel, out=x)
+        _wrap_in_place(x)
+        ridx = jf if sit else sel
+        om, ok, sp = rate.central_rate_at(tr, u_at, ridx, max_gap, p_r, big)
+        rr[c0:c1] = om
+        nok = np.flatnonzero(~ok)
+        if nok.size:
+            if uniform is None:
+                uniform = rate.is_uniform(tr)
+            rr[c0 + nok] = rate.gradient_at(u_at, tr, ridx[nok], uniform)
+        if comp:
+            np.subtract(x, rate.mismatch_correction(om, ok, dt), out=x)
+            _wrap_in_place(x)
+            if n_comp:
+                d2 = np.square(dt[ok] if nok.size else dt)  # 2 dt^2 / span^2, as rate.compensate
+                d2 *= 2.0
+                sp2 = np.square(sp[ok] if nok.size else sp, out=sp if not nok.size else None)
+                d2 /= sp2
+                s_noise.add(d2)
+            if nok.size:
+                nok_pos.append(nok + c0)
+                nok_dt.append(dt[nok])
+        else:
+            dt_full[c0:c1] = dt
+        s_dt.add(dt)
+        if dt.size:  # max |dt| (abs is exact): from the extremes, without a temporary
+            dtmax = max(dtmax, abs(float(dt.max())), abs(float(dt.min())))
+    if contiguous:
+        h_out = hs[s_first:s_first + m].view()
+        h_out.flags.writeable = False
+    nok_pos = np.concatenate(nok_pos) if nok_pos else np.zeros(0, dtype=np.int64)
+    nok_dt = np.concatenate(nok_dt) if nok_dt else np.zeros(0)
+
+    def sync(delta):
+        """(var(rate (e - delta), ddof=1), mean(rate^2)) as np.var / np.mean give them, e the
+        residual mismatch (0 where compensated), from block-wise pairwise sums."""
+        if m == 0:
+            return 0.0, float("nan")
+        zero = 0.0 - delta
+
+        def s_block(c0, c1):
+            if dt_full is not None:
+                return rr[c0:c1] * (dt_full[c0:c1] - delta)
+            v = rr[c0:c1] * zero
+            lo_, hi_ = np.searchsorted(nok_pos, [c0, c1])
+            if hi_ > lo_:
+                i = nok_pos[lo_:hi_]
+                v[i - c0] = rr[i] * (nok_dt[lo_:hi_] - delta)
+            return v
+
+        def squares(c0, c1):
+            r = rr[c0:c1]
+            return np.multiply(r, r)
+
+        msq = TreeSum.over(m, squares) / m
+        if m < 2:
+            return 0.0, msq
+        mean = TreeSum.over(m, s_block) / m
+
+        def dev2(c0, c1):
+            d = s_block(c0, c1)
+            d -= mean
+            return np.multiply(d, d, out=d)
+
+        return TreeSum.over(m, dev2) / (m - 1), msq
+
+    return dict(n=m, status_s=status, used_f=used_f, x=x_out, tp=tp_out, h_ref=h_out, n_comp=n_comp,
+                noise_factor=(s_noise.result() / n_comp) if n_comp else None, wfactor=None,
+                dt_mean=(s_dt.result() / m) if m else None, dt_max=dtmax if m else None, sync=sync)
+
+
+def _wrap_in_place(x):
+    """x = wrap180(x) in x (wrap180_owned works in place only on its fast path)."""
+    w = wrap180_owned(x)
+    if w is not x:
+        x[...] = w
+
+
+def _next_used(used, start, k):
+    """The indices of the next k True elements of ``used`` from ``start`` on, and where to go on."""
+    parts, got, i = [], 0, start
+    step = max(2 * k, 1024)
+    while got < k:
+        if i >= used.size:
+            raise RuntimeError("align: fewer faster samples used than pairs")  # cannot happen
+        j = np.flatnonzero(used[i:i + step])
+        if j.size > k - got:
+            j = j[:k - got]
+        if j.size:
+            parts.append(j + i)
+            got += j.size
+        i = int(j[-1]) + i + 1 if got == k else i + step
+    idx = parts[0] if len(parts) == 1 else np.concatenate(parts)
+    return idx, i
 
 
 def _pairs_numpy(G, tr, u_ref, *, interpolate, p_r, compensate, gaps_f):

@@ -14,8 +14,98 @@ from ..angles import wrap180
 #: Elements per block of the blocked numpy loops (temporaries of 2 MB per float array).
 BLOCK = 1 << 18
 
+#: Elements per block of the pairing pipeline (align's numpy path): small enough that its
+#: few dozen temporaries per block stay in cache (0.5 MB per float array).
+PAIR_BLOCK = 1 << 16
+
 #: Jumps of an unwrap beyond which the correction is added block-wise instead of per jump.
 _MAX_JUMP_LOOP = 4096
+
+
+def unwrap_jumps(p):
+    """The jumps of ``np.unwrap(p, period=360)``: (j, cs), the indices i of the steps
+    p[i] -> p[i+1] that numpy corrects (NaN counts as a jump) and the running correction
+    after each (blocked differences, no full-size temporary).
+
+    :func:`unwrap_slice` and :func:`unwrap_take` rebuild any part of the unwrapped series from
+    them, bit for bit."""
+    p = np.asarray(p, dtype=float)
+    n = p.size
+    js, ds = [], []
+    for a in range(0, n - 1, BLOCK):
+        b = min(a + BLOCK, n - 1)
+        dd = p[a + 1:b + 1] - p[a:b]  # == np.diff(p)[a:b]
+        jj = np.flatnonzero(~(np.abs(dd) < 180.0))  # NaN counts as a jump, as in numpy
+        if jj.size:
+            js.append(jj + a)
+            ds.append(dd[jj])
+    if not js:
+        return np.zeros(0, dtype=np.int64), np.zeros(0)
+    j = np.concatenate(js)
+    d = np.concatenate(ds)
+    ddmod = np.mod(d - (-180.0), 360.0) + (-180.0)
+    np.copyto(ddmod, 180.0, where=(ddmod == -180.0) & (d > 0))
+    # numpy adds the running sum of a correction array that is zero off the jumps; adding
+    # +0.0 changes no partial sum (no correction is -0.0), so the running sum is the cumsum
+    # of the corrections at the jumps, constant in between
+    return j, np.cumsum(ddmod - d)
+
+
+def unwrap_slice(p, jumps, a, b):
+    """``np.unwrap(p, period=360)[a:b]`` (same bits) from the jumps of p (:func:`unwrap_jumps`).
+
+    Element i > 0 is p[i] + c with c the running correction after the last jump before i
+    (+0.0 before the first jump); element 0 is p[0] itself."""
+    j, cs = jumps
+    a, b = max(int(a), 0), min(int(b), p.size)
+    up = np.array(p[a:b], dtype=float)
+    if b <= a:
+        return up
+    a1 = max(a, 1)  # element 0 is left as it is
+    if j.size == 0:
+        up[a1 - a:] += 0.0  # turns -0.0 into 0.0, as numpy's cumsum of zeros does
+        return up
+    k0 = int(np.searchsorted(j, a1 - 1, side="right"))  # jumps before element a1
+    k1 = int(np.searchsorted(j, b - 1, side="right"))   # jumps before element b
+    if k1 - k0 > _MAX_JUMP_LOOP:
+        for c in range(a1, b, BLOCK):
+            d = min(c + BLOCK, b)
+            k = np.searchsorted(j, np.arange(c - 1, d - 1), side="right") - 1
+            up[c - a:d - a] += np.where(k >= 0, cs[np.maximum(k, 0)], 0.0)
+        return up
+    # runs of constant correction: [a1, j[k0]] gets cs[k0 - 1] (or +0.0), then cs[k] after j[k]
+    start = a1
+    for k in range(k0, k1 + 1):
+        stop = b if k == k1 else int(j[k]) + 1
+        if stop > start:
+            up[start - a:stop - a] += cs[k - 1] if k > 0 else 0.0
+        start = stop
+    return up
+
+
+def unwrap_take(p, jumps, idx, increasing=False):
+    """``np.unwrap(p, period=360)[idx]`` (same bits) from the jumps of p, for indices
+    0 <= idx < p.size; only the requested elements are computed. ``increasing``: idx is
+    non-decreasing (the jumps before each index are then counted by a merge)."""
+    j, cs = jumps
+    idx = np.asarray(idx)
+    v = p[idx].astype(float, copy=True)
+    if j.size == 0:
+        corr = np.zeros(1)
+        k = None
+    elif increasing and idx.size:
+        # jumps before idx[q] (j < idx[q]): those of the range, counted at their place in idx
+        lo_, hi_ = np.searchsorted(j, [idx[0], idx[-1]], side="left")
+        at = np.searchsorted(idx, j[lo_:hi_], side="right")  # first q with idx[q] > j
+        cnt = np.bincount(at, minlength=idx.size + 1)[:idx.size]
+        k = np.cumsum(cnt) + (int(lo_) - 1)
+        corr = cs
+    else:
+        k = np.searchsorted(j, idx - 1, side="right") - 1  # last jump before each element
+        corr = cs
+    c = np.where(k >= 0, corr[np.maximum(k, 0)], 0.0) if k is not None else 0.0
+    np.add(v, c, out=v, where=idx >= 1)
+    return v
 
 
 def unwrap360(h):
@@ -27,38 +117,98 @@ def unwrap360(h):
     K = kernels.get(p.size)
     if K is not None:
         return K.unwrap360(p)
-    n = p.size
-    js, ds = [], []
+    return unwrap_slice(p, unwrap_jumps(p), 0, p.size)
+
+
+def is_sorted(t) -> bool:
+    """True if the 1-d float array t is non-decreasing and holds no NaN (blocked, no full-size
+    temporary)."""
+    t = np.asarray(t)
+    n = t.size
+    if t.ndim != 1 or t.dtype != np.float64:
+        return False
+    if n and np.isnan(t[0]):
+        return False
     for a in range(0, n - 1, BLOCK):
         b = min(a + BLOCK, n - 1)
-        dd = p[a + 1:b + 1] - p[a:b]  # == np.diff(p)[a:b]
-        jj = np.flatnonzero(~(np.abs(dd) < 180.0))  # NaN counts as a jump, as in numpy
-        if jj.size:
-            js.append(jj + a)
-            ds.append(dd[jj])
-    up = p.copy()
-    if not js:
-        up[1:] += 0.0  # the cumsum of zero corrections (turns -0.0 into 0.0 as numpy does)
-        return up
-    j = np.concatenate(js)
-    d = np.concatenate(ds)
-    ddmod = np.mod(d - (-180.0), 360.0) + (-180.0)
-    np.copyto(ddmod, 180.0, where=(ddmod == -180.0) & (d > 0))
-    # numpy adds the running sum of a correction array that is zero off the jumps; adding
-    # +0.0 changes no partial sum (no correction is -0.0), so the running sum is the cumsum
-    # of the corrections at the jumps, constant in between
-    cs = np.cumsum(ddmod - d)
-    if j.size <= _MAX_JUMP_LOOP:
-        up[1:j[0] + 1] += 0.0
-        bounds = np.append(j, n - 1) + 1
-        for k in range(j.size):
-            up[bounds[k]:bounds[k + 1]] += cs[k]
-        return up
-    for a in range(0, n - 1, BLOCK):
-        b = min(a + BLOCK, n - 1)
-        k = np.searchsorted(j, np.arange(a, b), side="right") - 1
-        up[a + 1:b + 1] += np.where(k >= 0, cs[np.maximum(k, 0)], 0.0)
-    return up
+        if not bool((t[a + 1:b + 1] >= t[a:b]).all()):  # False also where NaN
+            return False
+    return True
+
+
+def search_sorted(t, q, side="left", shift=0.0, values=False):
+    """``np.searchsorted(t - shift, q, side)`` (same indices) for a sorted t (non-decreasing,
+    no NaN: :func:`is_sorted`), without the binary search where the stamps are regular.
+
+    Each index is first guessed from the mean step of t, then checked exactly against its two
+    neighbours; only the guesses that fail (near gaps, irregular stamps, the two ends) are
+    searched. ``shift`` is subtracted from t element by element as needed (no shifted copy).
+
+    Returns
+    -------
+    r : ndarray of int64
+    (tl, tr) : when ``values``: t[max(r-1, 0)] - shift and t[min(r, n-1)] - shift.
+    """
+    t = np.asarray(t)
+    q = np.asarray(q, dtype=float)
+    n = t.size
+    right = side == "right"
+    if n < 2:
+        tv = t - shift if shift != 0.0 else t
+        r = np.searchsorted(tv, q, side).astype(np.int64)
+        if not values:
+            return r
+        if n == 0:
+            return r, (np.zeros(q.shape), np.zeros(q.shape))
+        return r, (tv[np.maximum(r - 1, 0)], tv[np.minimum(r, n - 1)])
+    t0 = t[0] - shift
+    span = (t[-1] - shift) - t0
+    with np.errstate(over="ignore", divide="ignore"):
+        scale = (n - 1) / span if span > 0 else 0.0
+    if not np.isfinite(scale):  # a denormal span
+        scale = 0.0
+    with np.errstate(invalid="ignore"):
+        g = np.subtract(q, t0)
+        g *= scale
+        np.floor(g, out=g) if right else np.ceil(g, out=g)
+        if right:
+            g += 1.0
+        np.clip(g, 1.0, float(n - 1), out=g)  # guesses with two neighbours; the ends are checked
+    nan = np.isnan(g)  # NaN keys (or inf x 0): any guess, the check sends them to the search
+    if nan.any():
+        g[nan] = 1.0
+    r = g.astype(np.int64)
+    del g
+    vr = t[r]
+    vl = t[r - 1]
+    if shift != 0.0:
+        vl -= shift
+        vr -= shift
+    ok = (vl <= q) if right else (vl < q)
+    ok &= (q < vr) if right else (q <= vr)
+    bad = np.flatnonzero(~ok)  # also NaN keys and the answers 0 and n
+    if bad.size:
+        qb = q[bad]
+        if shift == 0.0:
+            rb = np.searchsorted(t, qb, side)
+        else:  # exact bisection on the shifted values (t - shift is non-decreasing too)
+            qnan = np.isnan(qb)
+            lo = np.where(qnan, n, 0).astype(np.int64)  # NaN keys sort last
+            hi = np.full(bad.size, n, dtype=np.int64)
+            act = np.flatnonzero(~qnan)
+            while act.size:
+                mid = (lo[act] + hi[act]) >> 1
+                v = t[mid] - shift
+                go = (v <= qb[act]) if right else (v < qb[act])
+                lo[act[go]] = mid[go] + 1
+                hi[act[~go]] = mid[~go]
+                act = act[lo[act] < hi[act]]
+            rb = lo
+        r[bad] = rb
+        if values:
+            vl[bad] = t[np.maximum(rb - 1, 0)] - shift
+            vr[bad] = t[np.minimum(rb, n - 1)] - shift
+    return (r, (vl, vr)) if values else r
 
 
 def wrap180_owned(d):
@@ -70,17 +220,105 @@ def wrap180_owned(d):
     K = kernels.get(d.size)
     if K is not None and d.ndim == 1 and d.flags.writeable and d.flags.c_contiguous:
         return K.wrap180_inplace(d)
-    if d.ndim != 1 or not d.size or not (np.abs(d).max() < 360.0):
+    if d.ndim != 1 or not d.size or not (d.max() < 360.0 and d.min() > -360.0):  # False with NaN
         return np.asarray(wrap180(d), dtype=float)
-    neg = d < 0
-    np.add(d, 360.0, out=d, where=neg)
-    np.logical_not(neg, out=neg)
-    np.add(d, 0.0, out=d, where=neg)
-    np.greater(d, 180.0, out=neg)
-    np.subtract(d, 360.0, out=d, where=neg)
+    # d + 360 where d < 0, d + 0.0 elsewhere; then - 360 where above 180, - 0.0 (no change)
+    # elsewhere: the same operations as masked ones, without numpy's slow masked loops
+    c = np.less(d, 0.0)
+    buf = np.multiply(c, 360.0)
+    np.add(d, buf, out=d)
+    np.greater(d, 180.0, out=c)
+    np.multiply(c, 360.0, out=buf)
+    np.subtract(d, buf, out=d)
     return d
 
 
 def dot(a, b) -> float:
     # numpy's pairwise sum: BLAS dot stalls on busy machines and is no more accurate
     return float(np.multiply(a, b).sum())
+
+
+#: numpy's pairwise summation sums runs of at most this many elements with 8 accumulators.
+_PW_BLOCKSIZE = 128
+
+
+class TreeSum:
+    """``np.sum`` of a float64 sequence of known length n fed in pieces, with numpy's bits.
+
+    numpy sums a contiguous float64 array pairwise: a run of n > 128 elements is split after
+    n2 = n // 2 - (n // 2) % 8 elements and the halves' sums are added. Runs that fit in
+    ``leaf`` elements are summed here by numpy itself (np.sum of the run is its pairwise sum);
+    their sums are combined over the same tree. Only one leaf is buffered.
+
+    Examples
+    --------
+    >>> a = np.random.default_rng(0).normal(size=100_003)
+    >>> s = TreeSum(a.size, leaf=1000)
+    >>> for i in range(0, a.size, 777):
+    ...     s.add(a[i:i + 777])
+    >>> s.result() == float(np.sum(a))
+    True
+    """
+
+    def __init__(self, n: int, leaf: int = 1 << 16):
+        self.n = int(n)
+        leaf = max(int(leaf), _PW_BLOCKSIZE)
+        self._sizes = []
+        self._tree = self._build(self.n, leaf) if self.n else None
+        self._buf = np.empty(max(self._sizes, default=0))
+        self._fill = 0
+        self._leaf = 0
+        self._sums = []
+
+    def _build(self, n, leaf):
+        if n <= leaf:
+            self._sizes.append(n)
+            return len(self._sizes) - 1
+        n2 = n // 2
+        n2 -= n2 % 8
+        return (self._build(n2, leaf), self._build(n - n2, leaf))
+
+    def add(self, v) -> None:
+        """Feed the next elements (in order)."""
+        v = np.asarray(v, dtype=float).ravel()
+        i = 0
+        while i < v.size:
+            size = self._sizes[self._leaf]
+            take = min(size - self._fill, v.size - i)
+            if self._fill == 0 and take == size:  # a whole leaf in v: no copy
+                self._sums.append(float(np.sum(v[i:i + take])))
+                self._leaf += 1
+            else:
+                self._buf[self._fill:self._fill + take] = v[i:i + take]
+                self._fill += take
+                if self._fill == size:
+                    self._sums.append(float(np.sum(self._buf[:size])))
+                    self._fill = 0
+                    self._leaf += 1
+            i += take
+
+    @classmethod
+    def over(cls, n: int, values, leaf: int = 1 << 16) -> float:
+        """``np.sum`` of the n elements that ``values(a, b)`` returns piece by piece (elements
+        a..b-1), asked for leaf by leaf (no buffering)."""
+        s = cls(n, leaf)
+        a = 0
+        for size in s._sizes:
+            s._sums.append(float(np.sum(values(a, a + size))))
+            a += size
+        s._leaf = len(s._sizes)
+        return s.result()
+
+    def result(self) -> float:
+        """The sum (all n elements must have been fed); 0.0 for n = 0."""
+        if self.n == 0:
+            return 0.0
+        if len(self._sums) != len(self._sizes):
+            raise ValueError(f"TreeSum: fed {sum(self._sizes[:len(self._sums)]) + self._fill} of {self.n} elements")
+
+        def ev(node):
+            if isinstance(node, int):
+                return self._sums[node]
+            return ev(node[0]) + ev(node[1])
+
+        return float(ev(self._tree))

@@ -5,11 +5,13 @@ from __future__ import annotations
 import threading
 
 from . import gaps as _gaps
-from ._fast import unwrap360
+from ._fast import is_sorted, unwrap360, unwrap_jumps
 
 
 class Prep:
-    """Median period, gaps and unwrap of the arrays of one align() call, by array identity.
+    """Median period, gaps, unwrap (or its jumps) and sortedness of the arrays of one align()
+    call, by array identity (and the shift subtracted from the stamps, see
+    :func:`headcheck.align.gaps.median_period`).
 
     Shared by the pairing and the offset thread: the first to ask for a value computes it,
     the other waits for it (each value is computed once)."""
@@ -39,11 +41,17 @@ class Prep:
                 raise e["error"]
         return e["value"]
 
-    def period(self, t):
-        return self._get("period", t, lambda: _gaps.median_period(t))
+    def period(self, t, shift=0.0):
+        return self._get(("period", shift), t, lambda: _gaps.median_period(t, shift))
 
-    def gaps(self, t, max_gap):
-        return self._get(("gaps", float(max_gap)), t, lambda: _gaps.gap_intervals(t, max_gap))
+    def gaps(self, t, max_gap, shift=0.0):
+        return self._get(("gaps", float(max_gap), shift), t, lambda: _gaps.gap_intervals(t, max_gap, shift))
 
     def unwrap(self, h):
         return self._get("unwrap", h, lambda: unwrap360(h))
+
+    def jumps(self, h):
+        return self._get("jumps", h, lambda: unwrap_jumps(h))
+
+    def is_sorted(self, t):
+        return self._get("sorted", t, lambda: is_sorted(t))

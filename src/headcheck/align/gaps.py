@@ -19,19 +19,67 @@ __all__ = ["GAP_PERIODS", "median_period", "max_gap", "gap_intervals", "inside",
 GAP_PERIODS = 3.0
 
 
-def median_period(t) -> float:
+def median_period(t, shift: float = 0.0) -> float:
     """Median step of the stamps t (s); NaN with fewer than two stamps.
 
-    Exactly ``np.median(np.diff(t))`` (a selection kernel on large arrays)."""
+    Exactly ``np.median(np.diff(t - shift))`` (a selection kernel on large arrays; a counting
+    check on regular stamps; ``shift`` is subtracted block by block, no shifted copy)."""
     if len(t) <= 1:
         return float("nan")
     K = kernels.get(len(t))
-    if K is not None and isinstance(t, np.ndarray) and t.dtype == np.float64 and t.ndim == 1:
+    if K is not None and isinstance(t, np.ndarray) and t.dtype == np.float64 and t.ndim == 1 and shift == 0.0:
         ok, v = K.median_step(t)
         if ok:
             return float(v)
+    if isinstance(t, np.ndarray) and t.dtype == np.float64 and t.ndim == 1 and t.size > _COUNT_MEDIAN_MIN:
+        v = _median_step_by_count(t, float(shift))
+        if v is not None:
+            return v
+    if shift != 0.0:
+        t = np.asarray(t) - shift
     # overwrite_input: the same partition and value, without a second copy of the steps
     return float(np.median(np.diff(t), overwrite_input=True))
+
+
+#: Series longer than this try the counting median of their steps first.
+_COUNT_MEDIAN_MIN = 4096
+
+
+def _steps(t, a, b, shift, out=None):
+    """(t[a+1:b+1] - shift) - (t[a:b] - shift), i.e. np.diff(t - shift)[a:b]."""
+    if shift == 0.0:
+        return np.subtract(t[a + 1:b + 1], t[a:b], out=out)
+    return np.subtract(t[a + 1:b + 1] - shift, t[a:b] - shift, out=out)
+
+
+def _median_step_by_count(t, shift=0.0):
+    """``np.median(np.diff(t))`` when a candidate proves to be it, else None.
+
+    The candidate is the middle step of a strided sample of the steps; it is the median if, by
+    exact counts over all steps (in blocks), both middle ranks hold it (then numpy's mean of the
+    two middle values is the candidate itself). Regular stamps take a few distinct steps, so
+    the candidate nearly always holds; irregular ones fall back to numpy's partition."""
+    n1 = t.size - 1
+    stride = max(1, n1 // 2048)
+    i = np.arange(0, n1, stride)
+    ds = (t[i + 1] - shift) - (t[i] - shift)
+    m0 = float(np.partition(ds, ds.size // 2)[ds.size // 2])
+    if not np.isfinite(m0):
+        return None
+    lt = le = gt = 0
+    d = np.empty(min(BLOCK, n1))
+    m = np.empty(d.size, dtype=bool)
+    for a in range(0, n1, BLOCK):
+        b = min(a + BLOCK, n1)
+        dd, mm = d[:b - a], m[:b - a]
+        _steps(t, a, b, shift, out=dd)
+        lt += int(np.count_nonzero(np.less(dd, m0, out=mm)))
+        le += int(np.count_nonzero(np.less_equal(dd, m0, out=mm)))
+        gt += int(np.count_nonzero(np.greater(dd, m0, out=mm)))
+    if le + gt != n1:  # a NaN step: numpy's median is NaN
+        return None
+    ranks = (n1 // 2,) if n1 % 2 else (n1 // 2 - 1, n1 // 2)
+    return m0 if all(lt <= k < le for k in ranks) else None
 
 
 def max_gap(period_s: float, max_gap_s: float | None = None) -> float:
@@ -45,8 +93,10 @@ def max_gap(period_s: float, max_gap_s: float | None = None) -> float:
     return GAP_PERIODS * float(period_s) if max_gap_s is None else float(max_gap_s)
 
 
-def gap_intervals(t, max_gap: float):
+def gap_intervals(t, max_gap: float, shift: float = 0.0):
     """Gaps of the stamps t: arrays (start_s, end_s, index_before) of steps longer than max_gap.
+
+    ``shift``: the stamps are ``t - shift`` (subtracted block by block; no shifted copy).
 
     Examples
     --------
@@ -56,15 +106,22 @@ def gap_intervals(t, max_gap: float):
     """
     t = np.asarray(t)
     K = kernels.get(t.size)
-    if K is not None and t.ndim == 1 and t.dtype == np.float64 and t.size > 1:
+    if shift != 0.0 and (t.ndim != 1 or t.dtype != np.float64):
+        t, shift = t - shift, 0.0
+    if K is not None and t.ndim == 1 and t.dtype == np.float64 and t.size > 1 and shift == 0.0:
         i = K.gap_steps(t, float(max_gap))
-    elif t.ndim != 1 or t.size <= BLOCK:
+    elif t.ndim != 1 or (t.size <= BLOCK and shift == 0.0):
         i = np.flatnonzero(np.diff(t) > max_gap)
     else:
         n1 = t.size - 1
-        parts = [np.flatnonzero((t[a + 1:min(a + BLOCK, n1) + 1] - t[a:min(a + BLOCK, n1)]) > max_gap) + a
-                 for a in range(0, n1, BLOCK)]
+        d = np.empty(min(BLOCK, max(n1, 0)))
+        parts = [np.zeros(0, dtype=np.int64)]
+        for a in range(0, n1, BLOCK):
+            b = min(a + BLOCK, n1)
+            parts.append(np.flatnonzero(_steps(t, a, b, shift, out=d[:b - a]) > max_gap) + a)
         i = np.concatenate(parts)
+    if shift != 0.0:
+        return t[i] - shift, t[i + 1] - shift, i
     return t[i], t[i + 1], i
 
 
@@ -102,12 +159,16 @@ def segments(t, max_gap: float, gap_lists=()) -> list:
         if ok:
             edges = np.concatenate([[0], cut, [n]])
             return [(int(edges[i]), int(edges[i + 1])) for i in range(edges.size - 1)]
-    brk = np.diff(tp) > max_gap
-    for gs, ge in gap_lists:
-        if gs.size:
-            a = np.searchsorted(gs, tp[1:], side="left")
-            b = np.searchsorted(ge, tp[:-1], side="right")
-            brk |= a > b
-    cut = np.flatnonzero(brk) + 1
+    cuts = [np.zeros(0, dtype=np.int64)]
+    for c in range(0, n - 1, BLOCK):  # blocks of the steps tp[i] -> tp[i+1], i in [c, d)
+        d = min(c + BLOCK, n - 1)
+        brk = (tp[c + 1:d + 1] - tp[c:d]) > max_gap
+        for gs, ge in gap_lists:
+            if gs.size:
+                a = np.searchsorted(gs, tp[c + 1:d + 1], side="left")
+                b = np.searchsorted(ge, tp[c:d], side="right")
+                brk |= a > b
+        cuts.append(np.flatnonzero(brk) + (c + 1))
+    cut = np.concatenate(cuts)
     edges = np.concatenate([[0], cut, [n]])
     return [(int(edges[i]), int(edges[i + 1])) for i in range(edges.size - 1)]

@@ -2,10 +2,15 @@
 
 Method (beyond the paper): the heading rates of both channels on a common grid (step: the
 slower median period, coarsened to at most :data:`OFFSET_GRID` points), cells inside a gap
-left out; their FFT cross-correlation within +-max_offset_s; a parabola through the peak;
+left out; their FFT cross-correlation (numpy's FFT, zero-padded to a 5-smooth length) within
++-max_offset_s; a parabola through the peak;
 then up to :data:`GN_STEPS` Gauss-Newton steps of the regression x(t) = u_t(t + d) - u_r(t) ~
 a - eps rate_r(t), stopped when a step is below :data:`GN_TOL` grid steps. The sd is the
 batch-means spread of the regression over :data:`OFFSET_BLOCKS` contiguous blocks.
+
+On the numpy path with sorted stamps the channels are interpolated on the grid by
+:func:`interp_unwrapped`: np.interp of the unwrapped headings, bit for bit, unwrapping only the
+two neighbours of each grid point (no unwrapped copy of a channel).
 
 Sign convention: ``offset_s`` = tested clock - reference clock, i.e. a tested sample stamped
 t_tested was taken at reference time t_tested - offset_s; applying the offset subtracts it
@@ -21,11 +26,11 @@ import numpy as np
 from .. import kernels
 from ..errors import InputError
 from . import gaps as _gaps
-from ._fast import dot, unwrap360, wrap180_owned
+from ._fast import dot, search_sorted, unwrap360, unwrap_take, wrap180_owned
 from ._prep import Prep
 
 __all__ = ["DEFAULT_MAX_OFFSET_S", "OFFSET_GRID", "OFFSET_BLOCKS", "OffsetEstimate", "estimate_offset",
-           "estimate_offset_arrays", "interp"]
+           "estimate_offset_arrays", "interp", "interp_unwrapped"]
 
 #: Default search window of the offset estimate (+- s).
 DEFAULT_MAX_OFFSET_S = 10.0
@@ -109,6 +114,66 @@ def interp(q, t, u, circular=False):
     return np.interp(q, t, u)
 
 
+def interp_unwrapped(q, t, h, jumps, increasing=False):
+    """``np.interp(q, t, np.unwrap(h, period=360))`` (same bits) for sorted stamps t (no NaN),
+    from the jumps of h (:func:`headcheck.align._fast.unwrap_jumps`): only the two neighbours
+    of each query are unwrapped, and their indices come from :func:`~._fast.search_sorted`.
+
+    numpy's interp takes the last stamp <= q (j), returns fp[0] left of t, fp[-1] at or right
+    of the last stamp, fp[j] on an exact hit, else slope * (q - t[j]) + fp[j] (falling back to
+    the right neighbour where that is NaN); the same expressions are evaluated here.
+    ``increasing``: q is non-decreasing (as the grids here)."""
+    n = t.size
+    q = np.asarray(q, dtype=float)
+    if n < 2:
+        return np.interp(q, t, unwrap360(h))
+    if q.ndim == 1 and q.size > _INTERP_CHUNK:  # in pieces: small temporaries, same values
+        out = np.empty(q.size)
+        for a in range(0, q.size, _INTERP_CHUNK):
+            out[a:a + _INTERP_CHUNK] = interp_unwrapped(q[a:a + _INTERP_CHUNK], t, h, jumps, increasing)
+        return out
+    j = search_sorted(t, q, "right") - 1
+    jc = np.clip(j, 0, n - 2)
+    x0, x1 = t[jc], t[jc + 1]
+    y0, y1 = unwrap_take(h, jumps, jc, increasing), unwrap_take(h, jumps, jc + 1, increasing)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slope = (y1 - y0) / (x1 - x0)
+        res = slope * (q - x0) + y0
+        bad = np.isnan(res)
+        if bad.any():
+            alt = slope * (q - x1) + y1
+            alt = np.where(np.isnan(alt) & (y0 == y1), y0, alt)
+            res = np.where(bad, alt, res)
+    res = np.where(x0 == q, y0, res)
+    ends = unwrap_take(h, jumps, np.array([0, n - 1]))
+    res[j < 0] = ends[0]
+    res[j >= n - 1] = ends[1]
+    nq = np.isnan(q)
+    if nq.any():
+        res[nq] = q[nq]
+    return res
+
+
+#: Queries per piece of :func:`interp_unwrapped`.
+_INTERP_CHUNK = 1 << 15
+
+
+def _fast_len(n: int) -> int:
+    """Smallest 2^a 3^b 5^c >= n (a length numpy's FFT handles quickly)."""
+    best = 1 << max(int(n - 1).bit_length(), 0)
+    f5 = 1
+    while f5 < best:
+        f35 = f5
+        while f35 < best:
+            m = f35
+            while m < n:
+                m *= 2
+            best = min(best, m)
+            f35 *= 3
+        f5 *= 5
+    return best
+
+
 def _grid(tt, tr, prep):
     """Common grid (start, step, n) over the overlap; ValueError if too short."""
     p_t, p_r = prep.period(tt), prep.period(tr)
@@ -128,10 +193,8 @@ def _peak(rt, rr, g, n, max_offset_s):
     K = int(min(max_offset_s / g, n // _MAX_LAG_FRACTION))
     if K < _MIN_LAGS:
         raise ValueError("search window too small for the sampling period")
-    from scipy import fft as sfft
-
-    m = sfft.next_fast_len(rt.size + K + 1, real=True)  # zero padding: no circular wrap within +-K
-    C = sfft.irfft(sfft.rfft(rt, m) * np.conj(sfft.rfft(rr, m)), m)
+    m = _fast_len(rt.size + K + 1)  # zero padding: no circular wrap within +-K
+    C = np.fft.irfft(np.fft.rfft(rt, m) * np.conj(np.fft.rfft(rr, m)), m)
     lags = np.arange(-K, K + 1)
     c = C[lags % m]
     if not np.any(c > 0):
@@ -155,11 +218,27 @@ def estimate_offset_arrays(tt, ht, tr, hr, max_offset_s=DEFAULT_MAX_OFFSET_S, bl
     # the tested channel on the short arc (no unwrapped copy of it: the kernel path), or
     # unwrapped once (numpy)
     circ = kernels.get(ht.size) is not None
-    ut_full = ht if circ else unwrap360(ht)
-    ut = interp(grid, tt, ut_full, circular=True) if circ else interp(grid, tt, ut_full)
-    if circ:
-        ut = unwrap360(ut)
-    ur = interp(grid, tr, prep.unwrap(hr))
+    # numpy: the unwrapped headings only at the queries' neighbours where the stamps are
+    # sorted (same bits as interpolating the unwrapped series), else unwrapped once
+    sparse = not circ and prep.is_sorted(tt) and prep.is_sorted(tr)
+    if sparse:
+        jt = prep.jumps(ht)
+
+        def at_tested(q):  # q: the grid, shifted (increasing)
+            return interp_unwrapped(q, tt, ht, jt, increasing=True)
+
+        ut = at_tested(grid)
+        ur = interp_unwrapped(grid, tr, hr, prep.jumps(hr), increasing=True)
+    else:
+        ut_full = ht if circ else unwrap360(ht)
+
+        def at_tested(q):
+            return interp(q, tt, ut_full, circular=True) if circ else interp(q, tt, ut_full)
+
+        ut = at_tested(grid)
+        if circ:
+            ut = unwrap360(ut)
+        ur = interp(grid, tr, prep.unwrap(hr))
     rt = np.diff(ut) / g
     rr = np.diff(ur) / g
     # cells inside gaps carry no rate information
@@ -182,7 +261,7 @@ def estimate_offset_arrays(tt, ht, tr, hr, max_offset_s=DEFAULT_MAX_OFFSET_S, bl
     base_ok = np.concatenate([mask, [False]]) & np.isfinite(rc)
 
     def setup(dd):
-        xg = interp(grid + dd, tt, ut_full, circular=True) if circ else interp(grid + dd, tt, ut_full)
+        xg = at_tested(grid + dd)
         xg -= ur
         if circ:
             xg = wrap180_owned(xg)

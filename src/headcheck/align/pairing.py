@@ -17,10 +17,10 @@ import numpy as np
 from .. import kernels
 from ..angles import wrap180, wrap360
 from . import gaps as _gaps
-from ._fast import BLOCK, wrap180_owned
+from ._fast import BLOCK, PAIR_BLOCK, is_sorted, search_sorted, wrap180_owned
 
-__all__ = ["DEFAULT_TOL_FRACTION", "STATUS", "tolerance", "nearest", "nearest_distance", "bracket", "pair_samples",
-           "mark_in_gap", "count_status", "faster_status"]
+__all__ = ["DEFAULT_TOL_FRACTION", "STATUS", "tolerance", "nearest", "nearest_blocks", "nearest_distance", "bracket",
+           "pair_samples", "mark_in_gap", "count_status", "faster_status", "faster_counts"]
 
 #: Default pairing tolerance, in median periods of the faster channel ("the nearest sample"
 #: whenever the faster channel is continuous).
@@ -74,6 +74,12 @@ def nearest(ts, tf, tol, taken=None):
     out = np.full(n, -1, dtype=ity)
     if tf.size == 0 or n == 0:
         return out, np.zeros(n)
+    if taken is None and is_sorted(ts) and is_sorted(tf):
+        dist = np.empty(n)
+        for a, b, _pick, d, win, wpick in nearest_blocks(ts, tf, tol):
+            dist[a:b] = d
+            out[win] = wpick
+        return out, dist
     pick, dist = _nearest_candidates(ts, tf, ity)
     ok = dist <= tol
     if taken is not None:
@@ -83,6 +89,88 @@ def nearest(ts, tf, tol, taken=None):
         win = _closest_claimants(cand, pick[cand], dist)
         out[win] = pick[win]
     return out, dist
+
+
+def nearest_blocks(ts, tf, tol, shift=0.0, shift_slow=0.0):
+    """:func:`nearest` on sorted stamps (:func:`~._fast.is_sorted`), block by block.
+
+    The faster stamps are ``tf - shift``, the slower ``ts - shift_slow`` (element by element;
+    no shifted copy). Yields, for
+    consecutive blocks [a, b) of the slower stamps, ``(a, b, pick, dist, win, wpick)``: the
+    nearest faster index and its distance for each slower stamp of the block (before the
+    tolerance and the claimant rule), and the slower indices that won their faster sample
+    (increasing, over all blocks each exactly once) with the sample won. Sorted stamps make the
+    picks non-decreasing, so the claimants of a faster sample are consecutive candidates; the
+    last run of a block is held back and decided with the next block.
+    """
+    ns, nf = ts.size, tf.size
+    ity = np.int32 if max(ns, nf) < _INT32_MAX else np.int64
+    held = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=ity), np.zeros(0))
+    for a in range(0, ns, PAIR_BLOCK):
+        b = min(a + PAIR_BLOCK, ns)
+        x = ts[a:b] - shift_slow if shift_slow != 0.0 else ts[a:b]
+        r, (vl, vr) = search_sorted(tf, x, "left", shift, values=True)
+        dl = np.subtract(x, vl, out=vl)   # |ts - tf[clip(j - 1)]| (in place: fewer temporaries)
+        np.abs(dl, out=dl)
+        dr = np.subtract(vr, x, out=vr)   # |tf[clip(j)] - ts|
+        np.abs(dr, out=dr)
+        # clip(j) where strictly closer, else clip(j - 1); at either end both are one sample
+        pick = r
+        pick += dr < dl
+        pick -= 1
+        np.clip(pick, 0, nf - 1, out=pick)
+        dist = np.minimum(dl, dr, out=dl)
+        within = dist <= tol
+        if bool(within.all()):
+            c = None
+            C, P, D = np.arange(a, b), pick, dist
+        else:
+            c = np.flatnonzero(within)
+            C, P, D = c + a, pick[c], dist[c]
+        if held[0].size:
+            C, P, D = (np.concatenate([h, v]) for h, v in zip(held, (C, P, D)))
+        cut = C.size
+        if b < ns and C.size:  # the last run may continue in the next block
+            cut = int(np.searchsorted(P, P[-1], side="left"))
+        held = (C[cut:], P[cut:], D[cut:])
+        C, P, D = C[:cut], P[:cut], D[:cut]
+        if C.size > 1 and not bool((P[1:] > P[:-1]).all()):  # claimants sharing a sample
+            w = _closest_claimants(np.arange(C.size), P, D)
+            yield a, b, pick, dist, C[w], P[w]
+        else:  # each candidate alone on its faster sample: all win
+            yield a, b, pick, dist, C, P
+
+
+def faster_counts(tf, used, lo, hi, gs_slow, ge_slow, shift=0.0) -> tuple:
+    """Samples used and ``count_status(faster_status(...))`` of the faster channel (the rule of
+    :func:`faster_status`, counted in blocks without a status array); the stamps are
+    ``tf - shift``.
+
+    Returns
+    -------
+    n_used : int
+    counts : dict
+        {reason: count}, zeros left out, in the order of :data:`STATUS`.
+    """
+    n_used = n_out = n_gap = 0
+    for a in range(0, tf.size, PAIR_BLOCK):
+        t = tf[a:a + PAIR_BLOCK]
+        if shift != 0.0:
+            t = t - shift
+        u = used[a:a + PAIR_BLOCK]
+        nu = int(np.count_nonzero(u))
+        n_used += nu
+        free = ~u
+        out = np.less(t, lo)
+        out |= t > hi
+        out &= free
+        n_out += int(np.count_nonzero(out))
+        if gs_slow.size:
+            free &= ~out
+            free &= _gaps.inside(t, gs_slow, ge_slow)
+            n_gap += int(np.count_nonzero(free))
+    c = {"outside_overlap": n_out, "in_gap": n_gap, "unpaired": tf.size - n_used - n_out - n_gap}
+    return n_used, {name: c[name] for name in STATUS.values() if c[name]}
 
 
 def nearest_distance(ts, tf):
@@ -153,17 +241,19 @@ def bracket(ts, tf, max_gap):
     return np.where(ok, j, -1), f, spans_gap
 
 
-def mark_in_gap(status, t, gs, ge):
-    """Status 3 (unpaired) -> 2 (in_gap) where t lies strictly inside a gap of the other channel."""
+def mark_in_gap(status, t, gs, ge, shift=0.0):
+    """Status 3 (unpaired) -> 2 (in_gap) where t (- shift) lies strictly inside a gap of the
+    other channel."""
     if gs.size:
         i3 = np.flatnonzero(status == 3)
-        status[i3[_gaps.inside(t[i3], gs, ge)]] = 2
+        t3 = t[i3] - shift if shift != 0.0 else t[i3]
+        status[i3[_gaps.inside(t3, gs, ge)]] = 2
 
 
 def count_status(status) -> dict:
     """{reason: count} of the status codes other than 0 (used), zeros left out."""
-    return {name: int(np.count_nonzero(status == code)) for code, name in STATUS.items()
-            if np.count_nonzero(status == code)}
+    c = {name: int(np.count_nonzero(status == code)) for code, name in STATUS.items()}
+    return {name: v for name, v in c.items() if v}
 
 
 def faster_status(tf, used, lo, hi, gs_slow, ge_slow):
@@ -171,7 +261,8 @@ def faster_status(tf, used, lo, hi, gs_slow, ge_slow):
     inside a gap of the slower channel (2), else unpaired (3)."""
     st = np.full(tf.size, 3, dtype=np.int8)
     st[(tf < lo) | (tf > hi)] = 1
-    st[(st == 3) & _gaps.inside(tf, gs_slow, ge_slow)] = 2
+    if gs_slow.size:
+        st[(st == 3) & _gaps.inside(tf, gs_slow, ge_slow)] = 2
     st[used] = 0
     return st
 

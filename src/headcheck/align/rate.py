@@ -24,7 +24,8 @@ import numpy as np
 
 from ._fast import BLOCK, unwrap360, wrap180_owned
 
-__all__ = ["RATE_SPAN_S", "central_k", "window_span_max", "central_rate", "gradient", "heading_rate", "unwrap",
+__all__ = ["RATE_SPAN_S", "central_k", "window_span_max", "central_rate", "central_rate_at", "gradient",
+           "gradient_at", "is_uniform", "heading_rate", "unwrap",
            "mismatch_correction", "RateTerms", "compensate"]
 
 #: Span (s) of the central difference that estimates the reference's heading rate for the
@@ -95,6 +96,129 @@ def central_rate(t, u, max_gap, span_s=RATE_SPAN_S, period=None):
     return omega, ok, span
 
 
+def central_rate_at(t, u_at, idx, max_gap, period, big):
+    """:func:`central_rate` at the indices ``idx`` only (same bits), for sorted ``idx``.
+
+    Parameters
+    ----------
+    t : ndarray
+        The whole record's stamps (s).
+    u_at : callable or None
+        ``u_at(i)`` -> the unwrapped heading at the indices i (increasing; an int array or a
+        slice) (deg); None: only ``ok`` and ``span`` are wanted (omega is returned as zeros).
+    idx : ndarray of int
+        Samples at which the rate is wanted (0 <= idx < t.size).
+    max_gap, period : float
+        As in :func:`central_rate` (``period`` fixes k).
+    big : ndarray of int
+        The gap steps of t: indices s with t[s+1] - t[s] > max_gap (``gaps.gap_intervals``).
+
+    Returns
+    -------
+    omega, ok, span : ndarray
+        As :func:`central_rate` returns them, at idx.
+    """
+    n = t.size
+    m = idx.size
+    h = float(period)
+    k = central_k(h)
+    if n < 3 or n <= 2 * k:
+        return np.zeros(m), np.zeros(m, dtype=bool), np.ones(m)
+    if m and int(idx[0]) >= k and int(idx[-1]) < n - k:
+        a, L = int(idx[0]), int(idx[-1]) - int(idx[0]) + 1
+        if L == m:
+            return _central_rate_range(t, u_at, a, m, k, 2 * k * h + max_gap, big)
+        if L <= 2 * m:  # nearly a range: the range, then its elements at idx (same values)
+            om, ok, sp = _central_rate_range(t, u_at, a, L, k, 2 * k * h + max_gap, big)
+            sub = idx - a
+            return om[sub], ok[sub], sp[sub]
+    inner = (idx >= k) & (idx < n - k)
+    i_lo = np.where(inner, idx - k, 0)
+    i_hi = np.where(inner, idx + k, 2 * k)
+    dtw = t[i_hi] - t[i_lo]
+    good = inner & (dtw > 0) & (dtw <= 2 * k * h + max_gap)
+    if big.size:  # no gap step s with idx - k <= s < idx + k
+        good &= np.searchsorted(big, i_hi, side="left") == np.searchsorted(big, i_lo, side="left")
+    omega = np.zeros(m)
+    span = np.ones(m)
+    g = np.flatnonzero(good)
+    if g.size:
+        dg = dtw[g]
+        if u_at is not None:
+            omega[g] = (u_at(i_hi[g]) - u_at(i_lo[g])) / dg
+        span[g] = dg
+    return omega, good, span
+
+
+def _central_rate_range(t, u_at, a, m, k, widest, big):
+    """:func:`central_rate_at` on the inner range a..a+m-1 (slices instead of gathers)."""
+    dtw = t[a + k:a + k + m] - t[a - k:a - k + m]
+    good = (dtw > 0) & (dtw <= widest)
+    if big.size:
+        lo_, hi_ = np.searchsorted(big, [a - k, a + m - 1 + k])
+        if hi_ > lo_:  # a gap step s with i - k <= s < i + k
+            i = np.arange(a, a + m)
+            good &= np.searchsorted(big, i + k, side="left") == np.searchsorted(big, i - k, side="left")
+    if bool(good.all()):
+        omega = np.zeros(m) if u_at is None else (u_at(slice(a + k, a + k + m)) - u_at(slice(a - k, a - k + m))) / dtw
+        return omega, good, dtw
+    omega = np.zeros(m)
+    span = np.ones(m)
+    g = np.flatnonzero(good)
+    if g.size:
+        dg = dtw[g]
+        if u_at is not None:
+            omega[g] = (u_at(g + (a + k)) - u_at(g + (a - k))) / dg
+        span[g] = dg
+    return omega, good, span
+
+
+def gradient_at(f_at, x, idx, uniform):
+    """:func:`gradient` (``np.gradient(f, x)``) at the indices ``idx`` only (same bits).
+
+    ``f_at(i)`` gives f at the indices i; ``uniform``: every step of x equals x[1] - x[0] (as
+    :func:`gradient` decides on the whole x)."""
+    n = x.size
+    idx = np.asarray(idx, dtype=np.int64)
+    out = np.empty(idx.size)
+    if not idx.size:
+        return out
+    first, last = idx == 0, idx == n - 1
+    mid = np.flatnonzero(~first & ~last)
+    if mid.size:
+        i = idx[mid]
+        fl, fc, fr = f_at(i - 1), f_at(i), f_at(i + 1)
+        if uniform:
+            out[mid] = (fr - fl) / (2. * (x[1] - x[0]))
+        else:
+            dx1 = x[i] - x[i - 1]
+            dx2 = x[i + 1] - x[i]
+            ca = -(dx2) / (dx1 * (dx1 + dx2))
+            cb = (dx2 - dx1) / (dx1 * dx2)
+            cc = dx1 / (dx2 * (dx1 + dx2))
+            out[mid] = ca * fl + cb * fc + cc * fr
+    if first.any():
+        f01 = f_at(np.array([0, 1]))
+        out[first] = (f01[1] - f01[0]) / (x[1] - x[0])
+    if last.any():
+        f2 = f_at(np.array([n - 2, n - 1]))
+        out[last] = (f2[1] - f2[0]) / (x[-1] - x[-2])
+    return out
+
+
+def is_uniform(x) -> bool:
+    """True if every step of x equals x[1] - x[0] (the test :func:`gradient` makes)."""
+    n = x.size
+    if n < 2:
+        return True
+    d0 = x[1] - x[0]
+    for a in range(0, n - 1, BLOCK):
+        b = min(a + BLOCK + 1, n)
+        if not bool((np.diff(x[a:b]) == d0).all()):
+            return False
+    return True
+
+
 def heading_rate(t, h, u=None):
     """Heading rate (deg/s) at each sample: the gradient of the unwrapped heading (``u`` if
     given), the fallback where the central window is not valid."""
@@ -112,12 +236,7 @@ def gradient(f, x):
     if f.ndim != 1 or x.ndim != 1 or x.size != n or n < 2 or f.dtype != np.float64 or x.dtype != np.float64:
         return np.gradient(f, x)
     d0 = x[1] - x[0]
-    uniform = True
-    for a in range(0, n - 1, BLOCK):
-        b = min(a + BLOCK + 1, n)
-        if not bool((np.diff(x[a:b]) == d0).all()):
-            uniform = False
-            break
+    uniform = is_uniform(x)
     out = np.empty(n)
     if uniform:
         for a in range(1, n - 1, BLOCK):
@@ -141,6 +260,8 @@ def gradient(f, x):
 
 def mismatch_correction(omega, ok, dt):
     """THE compensation term (deg) subtracted from a pair: omega dt where the window is valid, else 0."""
+    if isinstance(ok, np.ndarray) and ok.ndim == 1 and ok.size and bool(ok.all()):
+        return np.multiply(omega, dt)  # the same values as the where below
     return np.where(ok, omega * dt, 0.0)
 
 

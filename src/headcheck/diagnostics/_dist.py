@@ -1,8 +1,8 @@
 """The few distribution functions, the normality test and the Welch spectrum the checks use,
-on scipy.special and scipy.fft only.
+on scipy.special and numpy.fft only.
 
-``scipy.stats`` and ``scipy.signal`` cost ~0.3-1 s to import; the checks need only these
-functions. Each is the computation scipy.stats / scipy.signal performs (same formulas, same
+``scipy.stats`` and ``scipy.signal`` cost ~0.3-1 s to import (``scipy.fft`` ~0.2 s); the checks
+need only these functions. Each is the computation scipy.stats / scipy.signal performs (same formulas, same
 special functions), tests/test_diagnostics.py compares them with scipy.
 """
 
@@ -94,7 +94,6 @@ def welch_density(x, fs: float, nperseg: int):
     """(f, P): scipy.signal.welch(x, fs, nperseg=nperseg, detrend="constant") -- periodic Hann
     window, 50 % overlap, each segment's mean removed, one-sided density, mean over segments."""
     from numpy.lib.stride_tricks import sliding_window_view
-    from scipy import fft as sfft
 
     x = np.asarray(x, dtype=float)
     step = nperseg - nperseg // 2
@@ -102,11 +101,11 @@ def welch_density(x, fs: float, nperseg: int):
     segs = sliding_window_view(x, nperseg)[::step]
     segs = segs - segs.mean(axis=1, keepdims=True)
     segs *= win
-    F = sfft.rfft(segs, axis=1)
+    F = np.fft.rfft(segs, axis=1)
     P = F.real**2 + F.imag**2
     P = P.mean(axis=0) / (fs * float(win @ win))
     if nperseg % 2:
         P[1:] *= 2.0
     else:
         P[1:-1] *= 2.0
-    return sfft.rfftfreq(nperseg, 1.0 / fs), P
+    return np.fft.rfftfreq(nperseg, 1.0 / fs), P

@@ -37,6 +37,12 @@ def chunks(segs):
             yield c, min(b, c + CHUNK)
 
 
+def moments_of(x) -> Moments:
+    """Moments.from_array of x, summarised in cache-sized chunks and merged (Moments.from_chunks:
+    the same sums to rounding, without full-length temporaries)."""
+    return Moments.from_chunks(x[a:b] for a, b in chunks([(0, x.size)]))
+
+
 def max_lag(n: int) -> int:
     """Largest lag of the autocovariances for n pooled samples (see MIN_MAX_LAG)."""
     return max(MIN_MAX_LAG, n // MAX_LAG_DIVISOR)
@@ -73,60 +79,142 @@ def _seg_index(segs) -> np.ndarray:
     return np.concatenate([np.arange(a, b) for a, b in segs]) if len(segs) > 1 else np.arange(*segs[0])
 
 
-def _sine_rows(t: np.ndarray, periods):
-    """(tc / span, rows cos(w tc), sin(w tc) per period) with tc = t - mean t: the regressors."""
-    tc = t - t.mean()
-    span = max(np.ptp(t), 1e-300)  # a single time stamp: no trend column to scale
-    S = np.empty((2 * len(periods), t.size))
-    for j, p in enumerate(periods):
-        w = 2.0 * np.pi / p
-        np.multiply(tc, w, out=S[2 * j])
-        np.sin(S[2 * j], out=S[2 * j + 1])
-        np.cos(S[2 * j], out=S[2 * j])
-    tc /= span
-    return tc, S
+#: cos / sin of w t by angle addition from anchors every ANCHOR samples: cos(a + e) =
+#: cos a cos e - sin a sin e with |e| <= ANGLE_STEP_MAX, where the Taylor sums to e^4 (cos) and
+#: e^5 (sin) are exact to rounding (the next terms e^6/720, e^7/5040 < 6e-18). Elsewhere (a
+#: chunk with a gap or slow sampling) the direct np.cos / np.sin.
+ANCHOR = 128
+ANGLE_STEP_MAX = 4e-3
+
+
+def cos_sin(theta_ref, tc, w, out_c, out_s):
+    """out_c, out_s = cos(w tc), sin(w tc) for a chunk tc of centred times (1-D).
+
+    Anchors a = w tc[0::ANCHOR] (np.cos, np.sin of ~1/ANCHOR of the samples), then the steps
+    e = w (tc - tc_anchor) by their Taylor sums when all |e| <= ANGLE_STEP_MAX (five times
+    fewer operations than the two transcendental functions; the same values to ~1e-16, the
+    rounding of w tc itself): cos(a + e) = cos a cos e - sin a sin e, sin(a + e) = sin a cos e
+    + cos a sin e. theta_ref is a work array of tc's size.
+    """
+    L = tc.size
+    nb = -(-L // ANCHOR)
+    if nb * ANCHOR != L or L < 4 * ANCHOR:
+        np.multiply(tc, w, out=theta_ref)
+        np.cos(theta_ref, out=out_c)
+        np.sin(theta_ref, out=out_s)
+        return
+    T = tc.reshape(nb, ANCHOR)
+    ta = T[:, :1]
+    e = np.subtract(T, ta, out=theta_ref.reshape(nb, ANCHOR))
+    e *= w
+    if float(np.max(np.abs(e))) > ANGLE_STEP_MAX:
+        np.multiply(tc, w, out=theta_ref)
+        np.cos(theta_ref, out=out_c)
+        np.sin(theta_ref, out=out_s)
+        return
+    a = ta * w
+    ca, sa = np.cos(a), np.sin(a)
+    C = out_c.reshape(nb, ANCHOR)
+    S = out_s.reshape(nb, ANCHOR)
+    e2 = e * e
+    # cos e = 1 - e^2 (1/2 - e^2/24);  sin e = e (1 - e^2 (1/6 - e^2/120))
+    np.multiply(e2, -1.0 / 24.0, out=C)
+    C += 0.5
+    C *= e2
+    np.subtract(1.0, C, out=C)
+    np.multiply(e2, -1.0 / 120.0, out=S)
+    S += 1.0 / 6.0
+    S *= e2
+    np.subtract(1.0, S, out=S)
+    S *= e  # sin e
+    e2 = np.multiply(S, sa, out=e2)  # sin a sin e
+    np.multiply(S, ca, out=S)  # cos a sin e
+    e = np.multiply(C, sa, out=e)  # sin a cos e
+    C *= ca
+    C -= e2  # cos(a + e)
+    S += e  # sin(a + e)
 
 
 def fit_sines_both(x, t, periods):
-    """Least-squares fits of mean + sinusoids, without and with a linear trend.
+    """Least-squares fits of mean + sinusoids, without and with a linear trend, and their
+    residuals.
 
-    Columns (1, scaled trend, cos, sin, ...) built once and shared by the two fits, solved by
-    the normal equations: the columns are well conditioned, and this is ~10x faster than an SVD
-    on millions of rows. Returns ((coef, sines) without trend, (coef, sines) with trend), the
-    fitted sinusoid parts only (no mean, no trend).
+    The regressors (1, trend (t - mean t) / span, cos w tc, sin w tc, ...) are built in
+    cache-sized chunks (:func:`cos_sin`) and shared by the two fits, solved by the normal
+    equations: the columns are well conditioned, and this is ~10x faster than an SVD on
+    millions of rows. The sums of products are einsum reductions (no BLAS call: a BLAS call
+    wakes threads that stall on a busy machine). The cos / sin rows are kept in the two arrays
+    that receive the residuals (plus 2 x periods - 2 more), and the residual pass overwrites
+    them chunk by chunk: no second evaluation, no memory beyond the residuals for one period.
+    Returns ((coef, x - sines) without trend, (coef, x - sines) with trend), where "sines" is
+    the fitted sinusoid part only (no mean, no trend): x minus the sinusoids.
     """
-    tcs, S = _sine_rows(t, periods)
-    k = 2 + S.shape[0]
-    G = np.empty((k, k))
-    G[0, 0] = x.size
-    G[0, 1] = tcs.sum()
-    G[1, 1] = tcs @ tcs
-    G[0, 2:] = S.sum(axis=1)
-    G[1, 2:] = S @ tcs
-    G[2:, 2:] = S @ S.T
+    n = x.size
+    J = len(periods)
+    k = 2 + 2 * J
+    tmean = float(t.mean())
+    span = max(float(np.ptp(t)), 1e-300)  # a single time stamp: no trend column to scale
+    ws = [2.0 * np.pi / p for p in periods]
+    G = np.zeros((k, k))
+    rhs = np.zeros(k)
+    X = np.empty((k, min(n, CHUNK)))
+    work = np.empty(min(n, CHUNK))
+    X[0] = 1.0
+
+    def regressors(c0, c1):
+        Xc = X[:, : c1 - c0]
+        np.subtract(t[c0:c1], tmean, out=Xc[1])
+        for j, w in enumerate(ws):
+            cos_sin(work[: c1 - c0], Xc[1], w, Xc[2 + 2 * j], Xc[3 + 2 * j])
+        return Xc
+
+    res = (np.empty(n), np.empty(n))
+    rows = list(res) + [np.empty(n) for _ in range(2 * J - 2)]  # cos, sin rows, then residuals
+    for c0, c1 in chunks([(0, n)]):
+        Xc = regressors(c0, c1)
+        for i, row in enumerate(rows):
+            row[c0:c1] = Xc[2 + i]
+        Xc[1] *= 1.0 / span
+        xc = x[c0:c1]
+        G[0] += Xc.sum(axis=1)  # the column of ones: plain sums
+        rhs[0] += xc.sum()
+        for i in range(1, k):
+            rhs[i] += float(np.einsum("k,k->", Xc[i], xc))
+            for j in range(i, k):
+                G[i, j] += float(np.einsum("k,k->", Xc[i], Xc[j]))
     G = np.triu(G) + np.triu(G, 1).T
-    rhs = np.concatenate(([x.sum(), tcs @ x], S @ x))
-    del tcs
-    out = []
+    fits = []
     for trend in (False, True):
         sel = np.arange(k) if trend else np.r_[0, 2:k]
-        coef = np.linalg.solve(G[np.ix_(sel, sel)], rhs[sel])
-        k0 = 2 if trend else 1
-        out.append((coef, coef[k0:] @ S))
-    return out[0], out[1]
+        fits.append(np.linalg.solve(G[np.ix_(sel, sel)], rhs[sel]))
+    for c0, c1 in chunks([(0, n)]):
+        Xc = X[:, : c1 - c0]
+        for i, row in enumerate(rows):
+            Xc[2 + i] = row[c0:c1]
+        tc = work[: c1 - c0]
+        for coef, r, k0 in zip(fits, res, (1, 2)):
+            rc = r[c0:c1]
+            np.multiply(Xc[2], coef[k0], out=rc)
+            for i in range(1, 2 * J):
+                np.multiply(Xc[2 + i], coef[k0 + i], out=tc)
+                rc += tc
+            np.subtract(x[c0:c1], rc, out=rc)
+    return (fits[0], res[0]), (fits[1], res[1])
 
 
-def _dt(t, segs) -> float:
-    """Median positive step of t within the segments (one diff array, sorted in place)."""
+def _dt(t, segs) -> tuple[float, float]:
+    """(median positive step of t within the segments, largest - smallest step there), from
+    one diff array (sorted in place)."""
     d = np.concatenate([np.diff(t[a:b]) for a, b in segs]) if len(segs) > 1 else \
         np.diff(t[segs[0][0] : segs[0][1]])
+    spread = float(d.max() - d.min())
     pos = d > 0
     if not pos.all():
         d = d[pos]
     del pos
     if d.size == 0:
         raise HeadcheckError("time stamps do not increase")
-    return float(np.median(d, overwrite_input=True))
+    return float(np.median(d, overwrite_input=True)), spread
 
 
 def _as_t(t, n):
@@ -191,9 +279,16 @@ class Run:
 
     @property
     def dt(self) -> float:
+        """Median positive time step within the segments, s."""
         if "dt" not in self._c:
-            self._c["dt"] = _dt(self.t, self.segs)
+            self._c["dt"], self._c["step_spread"] = _dt(self.t, self.segs)
         return self._c["dt"]
+
+    @property
+    def step_spread(self) -> float:
+        """Largest minus smallest time step within the segments, s (0 for uniform stamps)."""
+        self.dt
+        return self._c["step_spread"]
 
     def cached(self, key, make):
         if key not in self._c:
@@ -203,32 +298,42 @@ class Run:
     @property
     def moments(self) -> Moments:
         """Moments of the pooled samples (shared by the variance and the law)."""
-        return self.cached("mom_x", lambda: Moments.from_array(self.xs))
+        return self.cached("mom_x", lambda: moments_of(self.xs))
 
     # -- sinusoid fits and residuals
+    def _fits(self, periods):
+        """[[coef, residual or None], ...] of fit_sines_both, without and with trend."""
+        return self.cached(("fit", tuple(periods)), lambda: [
+            list(f) for f in fit_sines_both(self.xs, self.ts, list(periods))])
+
     def fit(self, periods, trend):
-        """(coef, sines) of the least-squares fit on the pooled samples (fit_sines_both)."""
-        both = self.cached(("fit", tuple(periods)),
-                           lambda: fit_sines_both(self.xs, self.ts, list(periods)))
-        return both[1 if trend else 0]
+        """Coefficients of the least-squares fit on the pooled samples (fit_sines_both): mean,
+        (scaled trend,) cos, sin per period."""
+        return self._fits(periods)[1 if trend else 0][0]
+
+    def _take_residual(self, periods, trend):
+        """The pooled residual array of the fit, handed over once (residual0 / residual1 keep
+        what they make of it): the fit's cache then holds only the coefficients."""
+        f = self._fits(periods)[1 if trend else 0]
+        rs, f[1] = f[1], None
+        return rs
 
     def residual0(self, periods):
         """x minus the fitted sinusoids (fit without trend), zero off the segments, its
         Moments and the centred residual d (as in variance_uncertainty / mean_uncertainty)."""
         def make():
-            if periods:
-                _, sines = self.fit(periods, trend=False)
-                if self.idx is not None:
-                    r = np.zeros(self.n)
-                    r[self.idx] = self.xs - sines
-                else:
-                    r = self.xs - sines
-            else:
-                r = self.x
+            if not periods:
                 mr = self.moments
-                return mr, r - mr.mean
-            mr = Moments.from_array(r[self.idx] if self.idx is not None else r)
-            return mr, r - mr.mean
+                return mr, self.x - mr.mean
+            rs = self._take_residual(periods, trend=False)  # centred in place below
+            mr = moments_of(rs)
+            if self.idx is not None:
+                d = np.zeros(self.n)
+                np.subtract(rs, mr.mean, out=rs)
+                d[self.idx] = rs
+            else:
+                d = np.subtract(rs, mr.mean, out=rs)  # the fit's residual array, centred
+            return mr, d
         return self.cached(("res0", tuple(periods)), make)
 
     def residual1(self, periods):
@@ -236,26 +341,33 @@ class Run:
         def make():
             if not periods:
                 return self.x
-            _, sines = self.fit(periods, trend=True)
+            rs = self._take_residual(periods, trend=True)
             if self.idx is not None:
                 r = self.x.copy()
-                r[self.idx] = self.xs - sines
-            else:
-                r = self.xs - sines
-            return r
+                r[self.idx] = rs
+                return r
+            return rs
         return self.cached(("res1", tuple(periods)), make)
 
-    def lazy_acov(self, d, need, segs=None, maxlag=None):
+    def lazy_acov(self, d, need, segs=None, maxlag=None, start_lag=0, coarse_beyond=None,
+                  shift=None):
         """Pooled autocovariance of the centred d up to maxlag (default max_lag(nn)), as far as
-        `need` says (stats.autocorr.autocovariance). The lag range the previous series of this
-        run needed is tried first: the series of one run have similar correlation times (this
-        changes only which tries are made, never the statistics)."""
+        `need` says (stats.autocorr.autocovariance, also for ``start_lag``, ``coarse_beyond``
+        and ``shift``: d - shift is the centred series). The lag range the previous series of
+        this run needed is tried first: the series of one run have similar correlation times
+        (this changes only which tries are made, never the statistics)."""
         g = autocovariance(d, self.maxlag if maxlag is None else maxlag,
                            self.segs if segs is None else segs, demean=False, need=need,
-                           start_lag=self._c.get("lag_hint", 0))
-        self._c["lag_hint"] = max(self._c.get("lag_hint", 0), g.size - 1)
+                           start_lag=max(start_lag, self._c.get("lag_hint", 0)),
+                           coarse_beyond=coarse_beyond, shift=shift)
+        exact = g.size - 1 if coarse_beyond is None else min(g.size - 1, coarse_beyond)
+        self._c["lag_hint"] = max(self._c.get("lag_hint", 0), exact)
         return g
 
     def acov(self, key, d, need, segs=None):
         """lazy_acov(d, need, segs), cached by key."""
         return self.cached(("acov", key), lambda: self.lazy_acov(d, need, segs))
+
+    def acov_if_cached(self, key):
+        """The autocovariance acov(key, ...) computed earlier, or None."""
+        return self._c.get(("acov", key))

@@ -22,8 +22,10 @@ __all__ = ["AllanResult", "allan", "MIN_AVERAGES_SHARE"]
 MIN_AVERAGES_SHARE = 50.0
 #: The longest continuous segment needs this many samples (two octave taus).
 _MIN_SEGMENT = 4
-#: Phase samples processed at a time by the second differences (cache-sized).
-_CHUNK = 1 << 15
+#: Phase samples processed at a time by the second differences, for all taus in turn (the
+#: phase slices of a chunk are read once per tau from memory or cache; on 2.16 M samples 2^18
+#: took 51 ms, 2^15 62 ms, 2^13 84 ms: the per-call overhead dominates short chunks).
+_CHUNK = 1 << 18
 #: Slope limits between the noise types (adev ~ tau^slope: -1 periodic, -1/2 white, 0 flicker,
 #: +1/2 random walk, +1 drift): the midpoints.
 _SLOPE_LIMITS = (-0.75, -0.25, 0.25, 0.75)
@@ -87,10 +89,13 @@ def _oadev_freq(y, rate, mean=None):
     """allantools.oadev(y, rate, data_type="freq", taus="octave") for a finite series y.
 
     Same phase, taus, formula and output (taus with a single term are dropped, as allantools'
-    remove_small_ns does; allantools itself is not imported: it imports scipy.stats); the sum of
-    squared second differences of the phase, sum (x_{i+2m} - 2 x_{i+m} + x_i)^2, is accumulated
-    over cache-sized chunks instead of three full-length temporaries per tau (same terms,
-    summed in another order: equal up to rounding; tests compare it with allantools.oadev).
+    remove_small_ns does; allantools itself is not imported: it imports scipy.stats). The sums of
+    squared second differences of the phase, sum (x_{i+2m} - 2 x_{i+m} + x_i)^2, are accumulated
+    chunk by chunk (_CHUNK samples) for all taus at each chunk position: the octave taus m = 1,
+    2, 4, ... read the phase at offsets c, c + m, c + 2m, so neighbouring taus share slices
+    (c + 2m of tau m is c + m of tau 2m), and there are no full-length temporaries. Same terms,
+    summed in another order than allantools: equal up to rounding (tests compare it with
+    allantools).
     """
     # frequency2phase without its copies: phase = [0, cumsum(y - mean y) / rate] (y is finite,
     # so allantools' trimming of leading / trailing NaNs does nothing, and nanmean is the mean)
@@ -103,29 +108,28 @@ def _oadev_freq(y, rate, mean=None):
     # tau_generator(phase, rate, "octave"): m = 1, 2, 4, ... < N
     maxn = np.floor(np.log2(N))
     ms = np.round((1.0 / rate) * np.logspace(0, int(maxn), int(maxn + 1), base=2.0) * rate)
-    ms = np.unique(ms[(ms < N) & (ms > 0)])
+    ms = np.unique(ms[(ms < N) & (ms > 0)]).astype(np.int64)
     taus = ms / float(rate)
-    ad, ade, adn = np.zeros_like(taus), np.zeros_like(taus), np.zeros_like(taus)
+    nvs = N - 2 * ms
+    ssq = np.zeros(ms.size)
     C = _CHUNK
     buf = np.empty(C)
-    for i, mj in enumerate(ms):
-        mj = int(mj)
-        nv = N - 2 * mj
-        ssq = 0.0
-        if nv <= 0:
-            nv = 1
-        else:
-            for c in range(0, nv, C):
-                k = min(C, nv - c)
-                v = buf[:k]
-                np.multiply(phase[mj + c : mj + c + k], 2.0, out=v)
-                np.subtract(phase[2 * mj + c : 2 * mj + c + k], v, out=v)
-                v += phase[c : c + k]
-                # einsum, not v @ v: a BLAS dot per chunk wakes BLAS threads, which stall for
-                # seconds when the cores are busy (measured: 0.2 s single-threaded, 5 s)
-                ssq += float(np.einsum("i,i->", v, v))
-        dev = np.sqrt(ssq / (2.0 * nv)) / mj * rate
-        ad[i], ade[i], adn[i] = dev, dev / np.sqrt(nv), nv
+    for c in range(0, max(int(nvs.max()), 0), C):
+        for i, mj in enumerate(ms.tolist()):
+            nv = int(nvs[i])
+            if nv <= c:  # nv falls with m: no longer tau has terms here
+                break
+            v = buf[: min(C, nv - c)]
+            k = v.size
+            np.multiply(phase[mj + c : mj + c + k], 2.0, out=v)
+            np.subtract(phase[2 * mj + c : 2 * mj + c + k], v, out=v)
+            v += phase[c : c + k]
+            # einsum, not v @ v: a BLAS dot per chunk wakes BLAS threads, which stall for
+            # seconds when the cores are busy (measured: 0.2 s single-threaded, 5 s)
+            ssq[i] += float(np.einsum("i,i->", v, v))
+    nv = np.maximum(nvs, 1).astype(float)
+    ad = np.sqrt(ssq / (2.0 * nv)) / ms * rate
+    ade, adn = ad / np.sqrt(nv), nv
     keep = adn > 1
     return taus[keep], ad[keep], ade[keep], adn[keep]
 

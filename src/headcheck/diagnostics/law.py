@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import HeadcheckError
-from ..stats.autocorr import sokal_need, sokal_window
+from ..stats.autocorr import LAZY_LAGS, sokal_need, sokal_window
 from ._dist import norm_isf, normaltest_p
 from ._run import Run, asdict, chunks
 
@@ -30,6 +30,14 @@ INDEPENDENT_RHO = 0.05
 NORMALTEST_MAX = 5000
 #: ... with at least NORMALTEST_MIN samples (the test's normal approximations need ~20).
 NORMALTEST_MIN = 20
+#: The law's autocovariance is exact up to this lag (its first lazy try); when its rules need
+#: more (x holds a slow oscillation: on the 12 h bench pair, Sokal's window never closes and
+#: |rho| first drops below 0.05 at lag ~61 370), the longer lags come from block means
+#: (stats.autocorr, ``coarse_beyond``): the rules sum rho^4 over those lags (tau4) and find where
+#: a slowly varying rho crosses 0.05, statistics that the block means keep (tests compare them
+#: with the full computation); the crossing lag may move by a few lags where rho is dominated
+#: by white estimation noise, which changes the normality test's subsample, not its purpose.
+LAW_EXACT_LAGS = LAZY_LAGS[1]
 
 
 @dataclass(frozen=True)
@@ -92,11 +100,10 @@ def _need_law(rho) -> int:
 
 def _central_moments(run: Run):
     """mu2, mu3, mu4 (from the run's Moments), mu6, mu8 of the pooled samples (one fused pass
-    in cache-sized chunks) and the centred series d (defined on the segments)."""
+    in cache-sized chunks)."""
     mom = run.moments  # shared with the variance
     nn, mean = run.nn, mom.mean
     mu2, mu3, mu4 = mom.m2 / nn, mom.m3 / nn, mom.m4 / nn
-    _, d0 = run.residual0(())  # x - mean: shared with the variance when nothing is removed
     s6 = s8 = 0.0
     for c0, c1 in chunks([(0, nn)]):  # the pooled samples (gathered when segmented)
         dc = run.xs[c0:c1] - mean
@@ -104,7 +111,7 @@ def _central_moments(run: Run):
         q4 = q * q
         s6 += float(np.einsum("i,i->", q4, q))
         s8 += float(np.einsum("i,i->", q4, q4))
-    return mu2, mu3, mu4, s6 / nn, s8 / nn, d0
+    return mu2, mu3, mu4, s6 / nn, s8 / nn
 
 
 def _tested_law(g_t, g_t_sd, zc):
@@ -149,7 +156,7 @@ def error_law(x, *, sigma_ref, reference_law="normal", segments=None, alpha=0.01
         raise HeadcheckError(f"unknown reference law {reference_law!r}; use normal or uniform")
     run = Run.of(x, segments)
     nn = run.nn
-    mu2, mu3, mu4, mu6, mu8, full = _central_moments(run)
+    mu2, mu3, mu4, mu6, mu8 = _central_moments(run)
     if not mu2 > 0:
         nan = float("nan")
         return ErrorLaw(
@@ -162,11 +169,13 @@ def error_law(x, *, sigma_ref, reference_law="normal", segments=None, alpha=0.01
     # delta method for b2 = mu4 / mu2^2 (symmetric law; for the normal law this is 24/n)
     vb = ((mu8 - mu4**2) / mu2**4 - 4 * mu4 * (mu6 - mu4 * mu2) / mu2**5
           + 4 * mu4**2 * (mu4 - mu2**2) / mu2**6)
-    g = _autocov_law(run, full)
-    del full
+    g = _autocov_law(run)
     rho = g / g[0]
-    M = sokal_window(rho * rho).window
-    tau4 = 1.0 + 2.0 * float(np.sum(rho[1 : M + 1] ** 4))
+    r2 = rho * rho
+    M = sokal_window(r2).window
+    r2 = r2[1 : M + 1]
+    tau4 = 1.0 + 2.0 * float(np.einsum("i,i->", r2, r2))
+    del r2
     sd_gx = math.sqrt(max(vb, 0.0) / nn * tau4)
     var = mu2 * nn / (nn - 1)
     g_r = LAW_KURTOSIS[reference_law]
@@ -196,10 +205,12 @@ def error_law(x, *, sigma_ref, reference_law="normal", segments=None, alpha=0.01
         normal_p=normal_p, normal_n=int(z.size), decimation=stride, note=note)
 
 
-def _autocov_law(run: Run, d):
+def _autocov_law(run: Run):
     """Autocovariance of the centred x as far as the law's rules need: the variance's, when
-    it was computed for x itself and reaches far enough, else a new one."""
-    g = run._c.get(("acov", ("res0", ())))
+    it was computed for x itself and reaches far enough, else a new one (exact up to
+    LAW_EXACT_LAGS, beyond from block means; x centred as the transform reads it)."""
+    g = run.acov_if_cached(("res0", ()))
     if g is not None and g[0] > 0 and _need_law(g / g[0]) == 0:
         return g
-    return run.lazy_acov(d, _need_law)
+    return run.lazy_acov(run.x, _need_law, start_lag=LAW_EXACT_LAGS,
+                         coarse_beyond=LAW_EXACT_LAGS, shift=run.moments.mean)

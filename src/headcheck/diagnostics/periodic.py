@@ -144,9 +144,41 @@ def periodic_components(x, t=None, *, segments=None, alpha=0.01, candidates=None
     return out
 
 
+def _bin_of(ts, i, delta):
+    """Bin index of sample(s) i: floor((t_i - t_0) / delta), the rule of :func:`_bins`."""
+    return ((ts[i] - ts[0]) / delta).astype(np.int64)
+
+
 def _bins(run: Run, delta):
-    """Time bins of width delta: (bin means of x, bin mean times, counts)."""
+    """Time bins of width delta: (bin means of x, bin mean times, counts); sample i lies in bin
+    floor((t_i - t_0) / delta).
+
+    Time stamps in order (the usual case) make the bin index non-decreasing: each bin is then a
+    run of consecutive samples, whose first index a binary search of the bin edges finds (then
+    checked against the rule itself at each edge), and one np.add.reduceat sums each of x and t
+    (the same sums as weighted bincounts, without full-length index arrays); otherwise
+    weighted bincounts.
+    """
     ts, xs = run.ts, run.xs
+    n = ts.size
+    if n >= 2 and bool(np.all(ts[1:] >= ts[:-1])):
+        nb = int(_bin_of(ts, n - 1, delta)) + 1
+        k = np.arange(1, nb)
+        s = np.searchsorted(ts, ts[0] + delta * k, side="left")  # first index of bin >= k
+        # rounding at an edge may misplace the search by a sample or so: the rule decides
+        for j in np.flatnonzero((s > 0) & (_bin_of(ts, np.maximum(s - 1, 0), delta) >= k)
+                                | (s < n) & (_bin_of(ts, np.minimum(s, n - 1), delta) < k)):
+            i = int(s[j])
+            while i > 0 and _bin_of(ts, i - 1, delta) >= k[j]:
+                i -= 1
+            while i < n and _bin_of(ts, i, delta) < k[j]:
+                i += 1
+            s[j] = i
+        starts = np.r_[0, s]
+        cnt = np.diff(np.r_[starts, n])
+        starts = starts[cnt > 0]
+        cnt = cnt[cnt > 0].astype(float)
+        return np.add.reduceat(xs, starts) / cnt, np.add.reduceat(ts, starts) / cnt, cnt
     b = ts - ts[0]
     b /= delta
     b = b.astype(np.int64)  # >= 0: truncation is the floor

@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..stats.autocorr import geyer_need, initial_sequence, sokal_window
+from ..stats.autocorr import fast_len, geyer_need, initial_sequence, sokal_window
 from ._dist import chi2_sf, norm_sf
 from ._run import Run, asdict, chunks, max_lag, periods_of
 from ._unitroot import adf_level, kpss_level
@@ -42,6 +42,10 @@ MIN_TAU = 1e-6
 #: With more continuous pieces than this, the passes run on gathered copies of the samples
 #: (vectorised) instead of piece by piece (a Python loop per piece).
 MANY_PIECES = 64
+#: The trend test takes its residual's autocovariance from the pieces' one (:func:`_shared_ge`)
+#: when the bound on what the time stamps' jitter leaves out is below this share of gamma_e(0)
+#: (the estimator's own noise is ~1 / sqrt(n) of it: 1e-3 on 10^6 samples).
+SHARED_GE_TOL = 1e-8
 
 
 @dataclass(frozen=True)
@@ -138,12 +142,12 @@ def stationarity(x, t=None, *, segments=None, n_segments=N_SEGMENTS, alpha=0.01,
     rho = g / g[0]
     tau_x = _tau_within_pieces(rho, nn, len(pieces))
     tau_v = sokal_window(rho * rho).tau
-    del d
     ok = counts >= MIN_PIECE
     c = max((mu4 / mu2**2 - 1.0) * tau_v, 1e-12)
     sj = np.sqrt(g[0] * tau_x / np.where(ok, counts, 1))
     p_mean, p_var = _homogeneity_of_pieces(means, counts, varis, ok, sj, c)
-    slope, slope_sd, p_trend = _trend_test(run, r, nn)
+    slope, slope_sd, p_trend = _trend_test(run, r, nn, (d, g, pieces, means, mu2))
+    del d
     Lb = int(max(1, math.ceil(BLOCK_TAUS * tau_x), math.ceil(nn / MAX_UNIT_ROOT_BLOCKS)))
     p_kpss, p_adf, why = (_unit_root_tests(r, run.segs, Lb) if unit_root_tests
                           else (math.nan, math.nan, ""))
@@ -255,9 +259,18 @@ def _homogeneity_of_pieces(means, counts, varis, ok, sj, c):
     return p_mean, p_var
 
 
-def _trend_test(run: Run, r, nn):
-    """OLS slope of r on t, its HAC sd (Geyer's tau of the detrended residual), two-sided p."""
+def _trend_test(run: Run, r, nn, shared=None):
+    """OLS slope of r on t, its HAC sd (Geyer's tau of the detrended residual), two-sided p.
+
+    shared = (d, g, pieces, means, mu2) of the piece test: the detrended residual's
+    autocovariance is then derived from the pieces' one when it can be (:func:`_shared_ge`).
+    """
     segs, t = run.segs, run.t
+    if shared is not None and len(segs) <= MANY_PIECES:
+        got = _shared_ge(run, r, nn, *shared)
+        if got is not None:
+            slope, sxx, ge = got
+            return _trend_p(slope, sxx, ge)
     gathered = len(segs) > MANY_PIECES  # many short segments: work on gathered copies
     if gathered:
         R, Tt, csegs = r[run.idx], t[run.idx], [(0, nn)]
@@ -284,10 +297,107 @@ def _trend_test(run: Run, r, nn):
         del R, Tt
     ge = run.lazy_acov(e, geyer_need, segs, max_lag(nn))
     del e
+    return _trend_p(slope, sxx, ge)
+
+
+def _trend_p(slope, sxx, ge):
+    """(slope, HAC sd sqrt(gamma_e(0) tau_e / sxx), two-sided p) from e's autocovariance."""
     tau_e = initial_sequence(ge / ge[0]).tau if ge[0] > 0 else 1.0
     slope_sd = math.sqrt(ge[0] * max(tau_e, MIN_TAU) / sxx) if sxx > 0 else float("nan")
     p_trend = 2.0 * norm_sf(abs(slope / slope_sd)) if slope_sd > 0 else float("nan")
     return slope, slope_sd, p_trend
+
+
+def _head_sums(total, last):
+    """Sums over a piece less its last k terms, k = 0 .. len(last) (``last`` = its last terms)."""
+    return total - np.r_[0.0, np.cumsum(last[::-1])]
+
+
+def _tail_sums(total, first):
+    """Sums over a piece less its first k terms, k = 0 .. len(first)."""
+    return total - np.r_[0.0, np.cumsum(first)]
+
+
+def _shared_ge(run: Run, r, nn, d, g, pieces, means, mu2):
+    """(slope, sxx, gamma_e(0..K)) of the trend test from the pieces' autocovariance g of
+    d = r - m_j (lags 0..K), or None when it cannot be derived.
+
+    Within piece p, e = r - mean r - slope tau = d + f with f = mu_p - slope tau (mu_p = m_j -
+    mean r, tau = t - mean t), so sum_i e_i e_{i+k} = sum d_i d_{i+k} + sum d_i f_{i+k} +
+    sum f_i d_{i+k} + sum f_i f_{i+k}, and f_{i+k} = f_i - slope (t_{i+k} - t_i). With
+    t_{i+k} - t_i = k h (h the piece's mean step) the three correction sums are sums over the
+    piece less its first or last k terms (totals and edge cumulative sums: no lag products);
+    what the steps' jitter leaves out is bounded by |slope| k (max step - min step) (sum |d| +
+    sum |f|), and the path is taken only when that is below SHARED_GE_TOL gamma_e(0). The
+    pairs across the cuts between pieces of one segment are added exactly (a short
+    cross-correlation per cut). Exact to rounding otherwise; the same autocovariance as the
+    direct computation on the series e (tests compare both). Needs pieces that tile the
+    segments and are longer than K; Geyer's rule must close within K lags.
+    """
+    segs, t = run.segs, run.t
+    K = g.size - 1
+    plen = [b - a for _, a, b in pieces]
+    if nn != run.nn or K < 1 or min(plen) <= K + 1 or not g[0] > 0:
+        return None
+    spread = run.step_spread
+    tmean = sum(float(t[a:b].sum()) for a, b in segs) / nn
+    rmean = sum(float(r[a:b].sum()) for a, b in segs) / nn
+    P = len(pieces)
+    St, Stt, Sdt = np.zeros(P), np.zeros(P), np.zeros(P)
+    for q, (j, a, b) in enumerate(pieces):
+        for c0, c1 in chunks([(a, b)]):
+            tc = t[c0:c1] - tmean
+            St[q] += float(tc.sum())
+            Stt[q] += float(np.einsum("i,i->", tc, tc))
+            Sdt[q] += float(np.einsum("i,i->", tc, d[c0:c1]))
+    mu = np.array([means[j] - rmean for j, _, _ in pieces])
+    L = np.array(plen, dtype=float)
+    Sd = np.array([float(d[a:b].sum()) for _, a, b in pieces])  # ~0: d is centred per piece
+    sxx = float(Stt.sum())
+    if not sxx > 0:
+        return None
+    slope = float(np.sum(Sdt + mu * St)) / sxx  # sum tc (r - mean r) = sum tc (d + mu_p)
+    ks = np.arange(K + 1, dtype=float)
+    G = g * nn
+    corr = np.zeros(K + 1)
+    absf = 0.0
+    for q, (j, a, b) in enumerate(pieces):
+        h = (t[b - 1] - t[a]) / (b - a - 1)
+        f_head = mu[q] - slope * (t[a : a + K] - tmean)  # first K samples of the piece
+        f_tail = mu[q] - slope * (t[b - K : b] - tmean)  # last K
+        d_head, d_tail = d[a : a + K], d[b - K : b]
+        Sdf = mu[q] * Sd[q] - slope * Sdt[q]
+        Sf = L[q] * mu[q] - slope * St[q]
+        Sff = L[q] * mu[q] ** 2 - 2.0 * mu[q] * slope * St[q] + slope**2 * Stt[q]
+        Hd, Td = _head_sums(Sd[q], d_tail), _tail_sums(Sd[q], d_head)
+        Hdf, Tdf = _head_sums(Sdf, d_tail * f_tail), _tail_sums(Sdf, d_head * f_head)
+        Hf, Hff = _head_sums(Sf, f_tail), _head_sums(Sff, f_tail * f_tail)
+        corr += (Hdf - slope * h * ks * Hd) + (Tdf + slope * h * ks * Td) \
+            + (Hff - slope * h * ks * Hf)
+        absf += L[q] * abs(mu[q]) + abs(slope) * float(np.sqrt(L[q] * Stt[q]))
+    # the cut pairs: i in a piece, i + k in the next one of the same segment
+    seg_of = {a: next(s for s in range(len(segs)) if segs[s][0] <= a < segs[s][1])
+              for _, a, _ in pieces}
+    for (_, a0, b0), (_, a1, b1) in zip(pieces, pieces[1:]):
+        if a1 != b0 or seg_of[a0] != seg_of[a1]:
+            continue
+        lw = (r[b0 - K : b0] - rmean) - slope * (t[b0 - K : b0] - tmean)
+        rw = (r[a1 : a1 + K] - rmean) - slope * (t[a1 : a1 + K] - tmean)
+        m = fast_len(2 * K + 1)
+        cc = np.fft.irfft(np.conj(np.fft.rfft(lw, m)) * np.fft.rfft(rw, m), m)
+        # E(k) = sum_q lw[q] rw[q + k - K], k = 1..K: shift s = k - K <= 0 sits at cc[m + s]
+        corr[1:] += np.r_[cc[m - K + 1 :], cc[0]]
+    Ge = G + corr
+    if not Ge[0] > 0:
+        return None
+    # what the jitter leaves out: |slope| k spread (sum |d| + sum |f|), sum |d| <= sqrt(n sum d^2)
+    bound = abs(slope) * K * spread * (math.sqrt(nn * nn * mu2) + absf)
+    if bound > SHARED_GE_TOL * Ge[0]:
+        return None
+    ge = Ge / nn
+    if geyer_need(ge / ge[0]):
+        return None
+    return slope, sxx, ge
 
 
 def _unit_root_tests(r, segs, Lb):

@@ -219,7 +219,7 @@ def variance_uncertainty(x, *, segments=None, method="auto", t=None, periodic=No
     var_per = var_rand = 0.0
     if periods:
         tt = run.t
-        coef, _ = run.fit(periods, trend=False)
+        coef = run.fit(periods, trend=False)
         T = float(sum(tt[b - 1] - tt[a] for a, b in segs)) + run.dt * len(segs)
         var_per, var_rand = _periodic_variance_terms(run, periods, g, coef, T)
     meth = "acf"
@@ -273,7 +273,7 @@ def mean_uncertainty(x, *, segments=None, t=None, periodic=None) -> MeanUncertai
     if periods:
         if not run.has_t:
             raise HeadcheckError("mean_uncertainty: periodic components need time stamps t")
-        coef, _ = run.fit(periods, trend=False)
+        coef = run.fit(periods, trend=False)
         T = float(np.ptp(run.ts))
         for j, p in enumerate(periods):
             A2 = coef[1 + 2 * j] ** 2 + coef[2 + 2 * j] ** 2

@@ -67,7 +67,8 @@ class HeadingLog:
 
     def median_period(self) -> float:
         """Median sampling period in seconds (NaN with fewer than 2 samples)."""
-        return float(np.median(np.diff(self.t))) if self.t.size > 1 else float("nan")
+        # overwrite_input: the steps are a temporary (the same value, without a second copy)
+        return float(np.median(np.diff(self.t), overwrite_input=True)) if self.t.size > 1 else float("nan")
 
     def to_dict(self) -> dict:
         """JSON-ready summary, without the arrays."""

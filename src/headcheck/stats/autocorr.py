@@ -11,6 +11,9 @@ everywhere in headcheck):
 * Geyer's initial monotone sequence for ``tau_x = 1 + 2 sum rho(k)`` (Geyer 1992);
 * ``n_eff = n / tau``.
 
+The transforms are numpy.fft at 5-smooth lengths (:func:`fast_len`); scipy.fft is not imported
+(its import costs ~0.2 s per process).
+
 Every statistic here is a "first lag where ..." rule, so the autocovariance need only be
 computed as far as the rule fires: ``autocovariance(..., need=rule)`` tries short lag ranges
 first (cheap blocked transforms) and returns as soon as ``rule`` is decided (the numbers are
@@ -38,22 +41,25 @@ from ..errors import HeadcheckError
 __all__ = [
     "SOKAL_C", "LAZY_LAGS", "IntegratedTime", "autocovariance", "cross_covariance",
     "sokal_window", "initial_sequence", "variance_time", "bartlett_factor", "sokal_need",
-    "geyer_need", "combine_needs", "integrated_time", "n_effective", "segment_ranges",
+    "geyer_need", "combine_needs", "integrated_time", "n_effective", "segment_ranges", "fast_len",
+    "COARSE_BLOCKS", "COARSE_SPAN",
 ]
 
 #: Sokal's window constant: the lag sum stops at the first M with M >= C * tau(M).
 SOKAL_C = 5.0
 
 #: Lag ranges tried, in turn, by ``autocovariance(..., need=...)`` before the full lag range.
-#: The blocked transform's cost grows only with log(lags) (measured on 4.3 M samples: 45 ms at
-#: 2^10 lags, 53 ms at 2^14, 130 ms at 2^17), so a failed short try costs nearly as much as a
-#: longer one that succeeds: the first try is 2^14 lags.
-LAZY_LAGS = (1 << 14, 1 << 17, 1 << 19)
+#: The blocked transform's cost grows only slowly with the lags (numpy.fft, 2.16 M samples on a
+#: quiet core: ~17 ms at 2^10 lags, ~25 ms at 2^14, one full-length transform pair ~0.14 s), so
+#: a failed short try costs nearly as much as a longer one that succeeds: 2^10 lags first
+#: (enough for most residuals), then a factor 16 at a time.
+LAZY_LAGS = (1 << 10, 1 << 14, 1 << 17, 1 << 19)
 
 #: Smallest block of the blocked transform (a power of 2): shorter blocks cost more in overhead.
 _MIN_BLOCK_LOG2 = 8
-#: Padded blocks transformed at a time by the blocked transform (~8 MB of float64).
-_CHUNK_VALUES = 1 << 20
+#: Padded blocks transformed at a time by the blocked transform (2 MB of float64: the block
+#: buffer, its transform and the products stay in cache; 8 MB chunks were 1.5x slower).
+_CHUNK_VALUES = 1 << 18
 #: Segments this long (2 M samples) run out of cache in one transform: blocked from 8 blocks.
 _LONG_SEGMENT = 1 << 21
 #: More segments than this are packed into one series, each followed by max_lag zeros (no
@@ -61,6 +67,13 @@ _LONG_SEGMENT = 1 << 21
 #: one transform instead of one per segment (10^5 two-sample segments: 8 s -> 0.05 s).
 _MANY_SEGMENTS = 16
 _PACK_OVERHEAD = 2
+
+#: ``autocovariance(..., coarse_beyond=K)``: the lags beyond K come from the means of blocks of
+#: b samples, b = N / COARSE_BLOCKS (rounded up) but at most K / COARSE_SPAN, so that the block
+#: series has at most ~COARSE_BLOCKS samples and the smoothing (a triangle of half-width b) is
+#: short against every lag it serves (see :func:`_acov_coarse`).
+COARSE_BLOCKS = 1 << 16
+COARSE_SPAN = 64
 
 
 @dataclass(frozen=True)
@@ -118,13 +131,38 @@ def segment_ranges(n: int, segments) -> list[tuple[int, int]]:
 # ----------------------------------------------------------------------------------------------
 
 
+def fast_len(n: int) -> int:
+    """Smallest 5-smooth integer (2^a 3^b 5^c) >= n: a length numpy.fft transforms fast.
+
+    Examples
+    --------
+    >>> [fast_len(n) for n in (1, 7, 97, 1025, 2_160_000, 2_160_001)]
+    [1, 8, 100, 1080, 2160000, 2187000]
+    """
+    n = int(n)
+    if n <= 1:
+        return 1
+    best = 1 << (n - 1).bit_length()  # the power of 2
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            q = -(-n // p35)  # the power of 2 that brings p35 to >= n
+            c = p35 * (1 << (q - 1).bit_length())
+            best = min(best, c)
+            p35 *= 3
+        p5 *= 5
+    return best
+
+
 def _block_len(m: int) -> int:
     """Block length of the blocked transform for lags 0..m: a power of 2 >= m (>= 256)."""
     return 1 << max(int(math.ceil(math.log2(max(m, 1)))), _MIN_BLOCK_LOG2)
 
 
-def _acov_blocked(s: np.ndarray, m: int) -> np.ndarray:
-    """sum_i s_i s_{i+k}, k = 0..m, by FFTs of short blocks (overlap method; exact to rounding).
+def _acov_blocked(s: np.ndarray, m: int, shift: float = 0.0) -> np.ndarray:
+    """sum_i d_i d_{i+k}, k = 0..m, d = s - shift, by FFTs of short blocks (overlap method;
+    exact to rounding; the shift is subtracted while the blocks are filled: no centred copy).
 
     The series is cut into blocks of B >= m samples, each zero-padded to 2B. With U_j the rfft
     of block j, the rfft of [block j, block j+1] is U_j + (-1)^f U_{j+1}, so
@@ -132,8 +170,6 @@ def _acov_blocked(s: np.ndarray, m: int) -> np.ndarray:
     one batched short rfft of the data and one short irfft instead of two transforms of length
     n + m. The blocks are processed a few MB at a time.
     """
-    from scipy import fft as sfft
-
     L = s.size
     B = _block_len(m)
     nf = 2 * B
@@ -150,11 +186,11 @@ def _acov_blocked(s: np.ndarray, m: int) -> np.ndarray:
         k = min(nb, c0 + chunk) - c0
         piece = s[c0 * B : min(L, (c0 + k) * B)]
         kf = piece.size // B
-        buf[:kf, :B] = piece[: kf * B].reshape(kf, B)
+        np.subtract(piece[: kf * B].reshape(kf, B), shift, out=buf[:kf, :B])
         if kf < k:  # the last, partial block
             buf[kf, :] = 0.0
-            buf[kf, : piece.size - kf * B] = piece[kf * B :]
-        U = sfft.rfft(buf[:k], axis=1)
+            np.subtract(piece[kf * B :], shift, out=buf[kf, : piece.size - kf * B])
+        U = np.fft.rfft(buf[:k], axis=1)
         V = U.view(np.float64)  # (re, im) pairs, contiguous
         q = np.einsum("ij,ij->j", V, V)
         acc += q[0::2] + q[1::2]  # sum_j |U_j|^2
@@ -167,17 +203,18 @@ def _acov_blocked(s: np.ndarray, m: int) -> np.ndarray:
         prev = U[-1].copy()
     cross *= sign
     cross += acc
-    return sfft.irfft(cross, nf)[: m + 1]
+    return np.fft.irfft(cross, nf)[: m + 1]
 
 
-def _acov_segments(d: np.ndarray, segs, maxlag: int | None = None) -> np.ndarray:
-    """Pooled autocovariance of an already centred series over validated segments, by FFT.
+def _acov_segments(d: np.ndarray, segs, maxlag: int | None = None,
+                   shift: float = 0.0) -> np.ndarray:
+    """Pooled autocovariance of d - shift (centred: shift = the pooled mean, or 0 for a centred
+    d) over validated segments, by FFT.
 
     Short lag ranges (a few per cent of a segment) use the blocked transform, long ones one
-    rfft of a fast length (scipy.fft.next_fast_len >= L + maxlag + 1); both exact to rounding.
+    rfft of a fast length (:func:`fast_len` >= L + maxlag + 1: the lags up to maxlag need only
+    that much zero padding, not 2L); both exact to rounding.
     """
-    from scipy import fft as sfft
-
     longest = max(b - a for a, b in segs)
     if maxlag is None:
         maxlag = longest - 1
@@ -188,9 +225,9 @@ def _acov_segments(d: np.ndarray, segs, maxlag: int | None = None) -> np.ndarray
         packed = np.zeros(N + len(segs) * maxlag)
         at = 0
         for a, b in segs:
-            packed[at : at + b - a] = d[a:b]
+            np.subtract(d[a:b], shift, out=packed[at : at + b - a])
             at += b - a + maxlag
-        d, segs = packed, [(0, packed.size)]
+        d, segs, shift = packed, [(0, packed.size)], 0.0
     for a, b in segs:
         s = d[a:b]
         L = s.size
@@ -199,41 +236,95 @@ def _acov_segments(d: np.ndarray, segs, maxlag: int | None = None) -> np.ndarray
         # blocked when the blocks are short against the segment; long segments, whose
         # full-length transform runs out of cache, gain already at 8 blocks
         if m >= 1 and (16 * B <= L or (L >= _LONG_SEGMENT and 8 * B <= L)):
-            tot[: m + 1] += _acov_blocked(s, m)
+            tot[: m + 1] += _acov_blocked(s, m, shift)
             continue
-        nfft = sfft.next_fast_len(L + m + 1, real=True)
-        f = sfft.rfft(s, nfft)
+        nfft = fast_len(L + m + 1)
+        f = np.fft.rfft(s - shift if shift else s, nfft)
         pw = f.real**2
         pw += f.imag**2
-        f.real, f.imag = pw, 0.0  # |f|^2 in place: no second full-length complex array
+        del f  # |f|^2 is real: its irfft is the same as that of the complex |f|^2
+        tot[: m + 1] += np.fft.irfft(pw, nfft)[: m + 1]
         del pw
-        tot[: m + 1] += sfft.irfft(f, nfft, overwrite_x=True)[: m + 1]
-        del f
     return tot / N
 
 
-def _acov_lazy(d, segs, maxlag, need, start_lag=0) -> np.ndarray:
-    """_acov_segments up to `maxlag`, computed only as far as ``need`` says (see the module)."""
+def _acov_coarse(d, segs, K: int, maxlag: int, shift: float = 0.0) -> np.ndarray:
+    """gamma(K+1 .. maxlag) of a centred series, from the autocovariance of its block means.
+
+    With z_m the means of consecutive blocks of b samples (whole blocks within each segment),
+    b^2 sum_m z_m z_{m+j} is the sum of d_i d_{i+jb+h} over the pairs of samples of blocks m and
+    m + j: for each |h| < b, b - |h| of the b positions i mod b. Up to the segments' ends
+    (O(b / L) of the products), ``b sum_m z_m z_{m+j} / N = sum_h w_h gamma(jb + h)`` with
+    weights ``w_h = (b - |h|) / b^2`` summing to 1, i.e. gamma smoothed by a triangle of
+    half-width b centred on lag jb. Where gamma varies slowly against b -- the long lags of a rule
+    that did not decide within K >= COARSE_SPAN b lags: a slow oscillation, a long memory -- this
+    is gamma(jb) + O(b^2 gamma'' / 12), and the linear interpolation between block lags adds
+    O(b^2 gamma'' / 8): for a sinusoid of period P samples a relative (2 pi b / P)^2 / 8 (1e-7 for
+    the Schuler period at 50 Hz, b = 33). The estimator's own sampling noise at each lag
+    (~ gamma(0) / sqrt(N)) is smoothed too, so a sum of powers of rho over many lags keeps its
+    value, and a lag where |rho| crosses a level moves by about that noise over the slope of rho.
+    Not for short lags (a white-noise spike or a short correlation would be blurred): the lags up
+    to K stay exact. One transform of ~N / b samples instead of one of N + maxlag.
+    """
+    N = sum(b - a for a, b in segs)
+    blk = max(1, min(K // COARSE_SPAN, -(-N // COARSE_BLOCKS)))
+    zs, zsegs, at = [], [], 0
+    for a, b in segs:
+        m = (b - a) // blk
+        if m >= 2:
+            zs.append(d[a : a + m * blk].reshape(m, blk).mean(axis=1) - shift)
+            zsegs.append((at, at + m))
+            at += m
+    out = np.zeros(maxlag - K)
+    if not zs:
+        return out
+    z = np.concatenate(zs)
+    nj = maxlag // blk + 2  # block lags 0 .. nj - 1 bracket every lag up to maxlag
+    J = min(nj - 1, max(b - a for a, b in zsegs) - 1)
+    gz = np.zeros(nj)
+    gz[: J + 1] = _acov_segments(z, zsegs, J) * (z.size * blk / N)
+    # linear interpolation at every lag k = j blk + r, 0 <= r < blk, as one outer product
+    frac = np.arange(blk) / float(blk)
+    grid = gz[:-1, None] + (gz[1:] - gz[:-1])[:, None] * frac[None, :]
+    return grid.ravel()[K + 1 : maxlag + 1]
+
+
+def _acov_lazy(d, segs, maxlag, need, start_lag=0, coarse_beyond=None, shift=0.0) -> np.ndarray:
+    """_acov_segments up to `maxlag`, computed only as far as ``need`` says (see the module);
+    with ``coarse_beyond`` K, the lags beyond K from block means when the rule is undecided
+    within K exact lags (:func:`_acov_coarse`)."""
     longest = max(b - a for a, b in segs)
     full = int(min(maxlag, longest - 1))
+    coarse = coarse_beyond is not None and 4 * int(coarse_beyond) < full
     hint = int(start_lag)
+    g = None
     for m in LAZY_LAGS:
+        if coarse and m > coarse_beyond:
+            break
         if m < hint:
             continue
         if 4 * m >= full:
             break
-        g = _acov_segments(d, segs, m)
+        g = _acov_segments(d, segs, m, shift)
         if g[0] <= 0:
             break
         hint = need(g / g[0])
         if not hint:
             return g
-    return _acov_segments(d, segs, full)
+    if coarse:
+        K = int(coarse_beyond)
+        if g is None or g.size != K + 1:
+            g = _acov_segments(d, segs, K, shift)
+        if g[0] > 0 and need(g / g[0]):
+            return np.concatenate([g, _acov_coarse(d, segs, K, full, shift)])
+        return g
+    return _acov_segments(d, segs, full, shift)
 
 
 def autocovariance(x, max_lag=None, segments=None, *, demean=True,
                    need: Callable[[np.ndarray], int] | None = None,
-                   start_lag: int = 0) -> np.ndarray:
+                   start_lag: int = 0, coarse_beyond: int | None = None,
+                   shift: float | None = None) -> np.ndarray:
     """Pooled autocovariance gamma(0..max_lag) of a series, within segments, by FFT.
 
     gamma(k) = sum_seg sum_i d_i d_{i+k} / N, with d = x minus its pooled mean (or x itself
@@ -246,13 +337,22 @@ def autocovariance(x, max_lag=None, segments=None, *, demean=True,
     max_lag : largest lag (clipped to the longest segment's length - 1); None = all lags.
     segments : optional [start, stop) index ranges of continuous pieces; lag products are taken
         within pieces only, samples outside them are ignored.
-    demean : subtract the mean of the samples in the segments first (False: x is centred).
+    demean : subtract the mean of the samples in the segments first (False: x is centred, or
+        ``shift`` is its mean). The subtraction is done as the transform reads x: no copy.
     need : a "first lag where ..." rule ``need(rho) -> int`` (0 when decided inside the lags of
         rho, else a lower bound on the lags it takes; e.g. :func:`sokal_need`). With it, short
         lag ranges (:data:`LAZY_LAGS`) are tried first and the returned array may be shorter
         than ``max_lag + 1``, but the rule's statistics are those of the full lag range.
     start_lag : with ``need``, skip the tried lag ranges shorter than this (e.g. the range a
         similar series needed: saves the tries that would fail).
+    coarse_beyond : with ``need``, a lag K: when the rule is not decided within K exact lags,
+        the lags K+1 .. max_lag are estimated from the autocovariance of block means (gamma
+        smoothed over a few lags, exact in the limit of a gamma that varies slowly at those
+        lags; see ``_acov_coarse`` for the error) instead of a transform of the whole length.
+        For rules that sum powers of rho over many lags or look for a level crossing of a slow
+        correlation (the error law's), not for a window that must resolve single lags. Only when
+        max_lag > 4 K; None = all lags exact.
+    shift : with ``demean=False``, the constant to subtract (a mean computed elsewhere).
 
     Returns
     -------
@@ -269,22 +369,19 @@ def autocovariance(x, max_lag=None, segments=None, *, demean=True,
     segs = segment_ranges(x.size, segments)
     if demean:
         if segments is None:
-            d = x - x.mean()
+            shift = float(x.mean())
         else:
-            d = np.zeros(x.size)
             N = sum(b - a for a, b in segs)
-            mean = sum(float(x[a:b].sum()) for a, b in segs) / N
-            for a, b in segs:
-                np.subtract(x[a:b], mean, out=d[a:b])
-    else:
-        d = x
+            shift = sum(float(x[a:b].sum()) for a, b in segs) / N
+    shift = 0.0 if shift is None else float(shift)
+    d = x
     longest = max(b - a for a, b in segs)
     m = longest - 1 if max_lag is None else int(min(max_lag, longest - 1))
     if m < 0:
         raise HeadcheckError(f"max_lag must be >= 0, got {max_lag}")
     if need is not None:
-        return _acov_lazy(d, segs, m, need, start_lag)
-    return _acov_segments(d, segs, m)
+        return _acov_lazy(d, segs, m, need, start_lag, coarse_beyond, shift)
+    return _acov_segments(d, segs, m, shift)
 
 
 def cross_covariance(Y, max_lag, segments=None) -> np.ndarray:
@@ -312,8 +409,6 @@ def cross_covariance(Y, max_lag, segments=None) -> np.ndarray:
     >>> round(float(G[1, 1, 0]), 12)      # (Y_1(1) Y_0(0) + Y_1(2) Y_0(1)) / 3 = 1/3
     0.333333333333
     """
-    from scipy import fft as sfft
-
     Y = np.atleast_2d(np.asarray(Y, dtype=float))
     m, n = Y.shape
     segs = segment_ranges(n, segments)
@@ -325,12 +420,12 @@ def cross_covariance(Y, max_lag, segments=None) -> np.ndarray:
         L = b - a
         N += L
         h = min(hmax, L - 1)
-        nfft = sfft.next_fast_len(L + h + 1, real=True)
-        F = sfft.rfft(Y[:, a:b], nfft, axis=1)
+        nfft = fast_len(L + h + 1)
+        F = np.fft.rfft(Y[:, a:b], nfft, axis=1)
         Fc = np.conj(F)
         for u in range(m):
             # r_uv(h) = sum_t Y_u(t+h) Y_v(t) = irfft(F_u conj(F_v))[h]
-            R = sfft.irfft(F[u][None, :] * Fc, nfft, axis=1)[:, : h + 1]
+            R = np.fft.irfft(F[u][None, :] * Fc, nfft, axis=1)[:, : h + 1]
             G[: h + 1, u, :] += R.T
     return G / N
 
