@@ -172,6 +172,18 @@ def mem_available_mb():
     return float("inf")
 
 
+def precompile():
+    """Write headcheck's bytecode, as ``pip install`` of a wheel does: an editable install under
+    PYTHONDONTWRITEBYTECODE=1 would otherwise compile every module in every timed process
+    (~0.19 s here), while the naive pipeline's pandas comes with its bytecode."""
+    import compileall
+
+    import headcheck
+
+    compileall.compile_dir(str(Path(headcheck.__file__).parent), quiet=1)
+    print(f"headcheck bytecode compiled (PYTHONDONTWRITEBYTECODE={os.environ.get('PYTHONDONTWRITEBYTECODE', '(unset)')})")
+
+
 def headcheck_cmd():
     exe = Path(sys.executable).parent / "headcheck"  # the console script itself (no pyenv shim)
     if exe.exists():
@@ -257,6 +269,7 @@ def main(argv=None):
     modes = [m for m in MODES if m in a.modes.split(",")]
     nmea = "nmea" in modes or "pynmea2" in modes
     hc = headcheck_cmd()
+    precompile()
     if "stream" in modes and not has_stream(hc):
         print("headcheck analyze has no --stream option (not in `headcheck analyze --help`): stream mode skipped")
         modes.remove("stream")

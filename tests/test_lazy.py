@@ -1,9 +1,9 @@
-"""headcheck._lazy: modules imported on first use, and imports warmed in the background."""
+"""headcheck._lazy: modules imported on first use."""
 
 import subprocess
 import sys
 
-from headcheck._lazy import LazyModule, prefetch
+from headcheck._lazy import LazyModule
 
 
 def _fresh(code: str) -> str:
@@ -26,15 +26,6 @@ def test_the_analysis_modules_do_not_import_scipy_special():
     out = _fresh("import sys, headcheck.campaign, headcheck.risk, headcheck.plan, headcheck.method\n"
                  "print('scipy.special' in sys.modules, 'scipy.fft' in sys.modules)")
     assert out == "False False"
-
-
-def test_prefetch_imports_in_a_thread_and_swallows_errors():
-    th = prefetch("headcheck.display", "headcheck_no_such_module", "headcheck.jsonout")
-    th.join(30)
-    assert not th.is_alive() and th.daemon
-    assert "headcheck.display" in sys.modules
-    # the failed import stops the warm-up there; the real import would raise where it is used
-    assert "headcheck_no_such_module" not in sys.modules
 
 
 def test_lazy_module_repr_says_whether_loaded():

@@ -1,20 +1,19 @@
-"""Heavy modules imported on first use, and imports warmed in the background.
+"""Heavy modules imported on first use.
 
-scipy.special costs ~0.2 s to import (its array-API layer loads numpy.testing and numpy.f2py),
-more than a whole short analysis. :class:`LazyModule` stands in for such a module at import
-time and imports it on the first attribute access; :func:`prefetch` imports modules in a
-daemon thread, so that a command which will need them (``headcheck analyze``) pays for them
-while its main thread waits for files being parsed (polars and numpy release the GIL there).
-Python's import lock makes the two safe together: a first use in the main thread waits for a
-prefetch of the same module to finish.
+scipy.special costs ~0.15-0.2 s to import (its array-API layer loads numpy.testing and
+numpy.f2py), more than a whole short analysis. :class:`LazyModule` stands in for such a module
+at import time and imports it on the first attribute access, so that the commands and modules
+that never reach a tail probability (``headcheck --help``, ``plan`` tables of closed forms,
+importing :mod:`headcheck.campaign`) do not pay for it. (Importing it in a background thread
+while the logs are read or aligned was measured and gained nothing on 2 cores: 1.24-1.44 s
+either way on the 12 h pair, the reading and align threads already use both.)
 """
 
 from __future__ import annotations
 
 import importlib
-import threading
 
-__all__ = ["LazyModule", "prefetch"]
+__all__ = ["LazyModule"]
 
 
 class LazyModule:
@@ -39,18 +38,3 @@ class LazyModule:
 
     def __repr__(self) -> str:
         return f"LazyModule({self._name!r}, loaded={self._module is not None})"
-
-
-def _import_quietly(names) -> None:
-    for name in names:
-        try:
-            importlib.import_module(name)
-        except Exception:  # noqa: BLE001 - a warm-up only: the real import raises where it is used
-            return
-
-
-def prefetch(*names: str) -> threading.Thread:
-    """Import ``names`` in a daemon thread (a warm-up: errors surface at the real import)."""
-    th = threading.Thread(target=_import_quietly, args=(names,), name="headcheck-prefetch", daemon=True)
-    th.start()
-    return th

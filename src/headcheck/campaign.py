@@ -56,7 +56,6 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, method, options
-from ._lazy import prefetch
 from .angles import UNITS, from_deg
 from .errors import HeadcheckError, InputError
 from .jsonout import clean as _clean
@@ -951,9 +950,6 @@ def _read_pair(spec: RunSpec, cfg: CampaignConfig, progress, cache=None) -> _Pai
     if cfg.wants_standards:  # latitude, speed, rate of turn from the logs' own sentences
         files = [f.with_navigation() for f in files]
     tl, rl = _read_logs(files, cache)
-    # what the later steps import (~0.25 s), on the core that align's numpy leaves free
-    # (measured whole process, 12 h pair: 1.38-1.53 s with, 1.53-1.62 s without)
-    prefetch("scipy.special", "headcheck.diagnostics")
     progress(f"{spec.name}: aligning")
     al = align.align(tl, rl, **_align_kwargs(cfg))
     summary = AlignmentSummary.of(al)

@@ -37,12 +37,6 @@ def chunks(segs):
             yield c, min(b, c + CHUNK)
 
 
-def moments_of(x) -> Moments:
-    """Moments.from_array of x, summarised in cache-sized chunks and merged (Moments.from_chunks:
-    the same sums to rounding, without full-length temporaries)."""
-    return Moments.from_chunks(x[a:b] for a, b in chunks([(0, x.size)]))
-
-
 def max_lag(n: int) -> int:
     """Largest lag of the autocovariances for n pooled samples (see MIN_MAX_LAG)."""
     return max(MIN_MAX_LAG, n // MAX_LAG_DIVISOR)
@@ -298,7 +292,7 @@ class Run:
     @property
     def moments(self) -> Moments:
         """Moments of the pooled samples (shared by the variance and the law)."""
-        return self.cached("mom_x", lambda: moments_of(self.xs))
+        return self.cached("mom_x", lambda: Moments.from_array(self.xs))
 
     # -- sinusoid fits and residuals
     def _fits(self, periods):
@@ -326,7 +320,7 @@ class Run:
                 mr = self.moments
                 return mr, self.x - mr.mean
             rs = self._take_residual(periods, trend=False)  # centred in place below
-            mr = moments_of(rs)
+            mr = Moments.from_array(rs)
             if self.idx is not None:
                 d = np.zeros(self.n)
                 np.subtract(rs, mr.mean, out=rs)
