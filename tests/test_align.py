@@ -301,19 +301,24 @@ def test_nearest_matches_brute_force(ts, tf, tol):
 
     ts, tf = np.sort(ts), np.sort(tf)
     got, _ = nearest(ts, tf, tol)
+    np.testing.assert_array_equal(got, _brute_nearest(ts, tf, tol))
+
+
+def _brute_nearest(ts, tf, tol):
+    """The pairing rule as an O(n m) Python loop: the nearest faster sample (the right one only
+    if strictly closer) within tol, each to its closest claimant (ties: the earlier)."""
     claims = {}
     for i, s in enumerate(ts):
         j = int(np.searchsorted(tf, s))
         cands = [k for k in (j - 1, j) if 0 <= k < tf.size]
-        dl = abs(s - tf[cands[0]])
-        k = cands[-1] if len(cands) == 2 and abs(tf[cands[-1]] - s) < dl else cands[0]
+        k = cands[-1] if len(cands) == 2 and abs(tf[cands[-1]] - s) < abs(s - tf[cands[0]]) else cands[0]
         d = abs(s - tf[k])
         if d <= tol and (k not in claims or (d, i) < claims[k]):
             claims[k] = (d, i)
     want = np.full(ts.size, -1)
     for k, (_, i) in claims.items():
         want[i] = k
-    np.testing.assert_array_equal(got, want)
+    return want
 
 
 def test_rate_compensation_removes_the_stamp_mismatch_and_adds_no_shrinkage():
@@ -503,18 +508,7 @@ def test_nearest_blocks_match_brute_force_across_blocks(ts, tf, tol, block):
             got[win] = wpick
     finally:
         mp.undo()
-    claims = {}
-    for i, s in enumerate(ts):
-        j = int(np.searchsorted(tf, s))
-        cands = [k for k in (j - 1, j) if 0 <= k < tf.size]
-        k = cands[-1] if len(cands) == 2 and abs(tf[cands[-1]] - s) < abs(s - tf[cands[0]]) else cands[0]
-        d = abs(s - tf[k])
-        if d <= tol and (k not in claims or (d, i) < claims[k]):
-            claims[k] = (d, i)
-    want = np.full(ts.size, -1)
-    for k, (_, i) in claims.items():
-        want[i] = k
-    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got, _brute_nearest(ts, tf, tol))
 
 
 @given(st.integers(0, 2**31 - 1), st.sampled_from([0.0, 0.0123, -3.3, 1e-9]))
@@ -607,3 +601,28 @@ def test_search_sorted_extreme_stamps():
             np.testing.assert_array_equal(_fast.search_sorted(t, q, side, shift), np.searchsorted(t - shift, q, side))
             np.testing.assert_array_equal(_fast.search_sorted(t[:2], q, side, shift),
                                           np.searchsorted(t[:2] - shift, q, side))
+
+
+def test_offset_grid_never_coarser_than_the_regressor_span(monkeypatch):
+    """A long log is not coarsened beyond MAX_GRID_STEP_S: on a coarse grid the regressor's
+    central difference spans the sea-wave yaw and biases the slope (a 120 h pair on 3.3 s gave
+    -0.089 s for 0.012 s). Here OFFSET_GRID is shrunk so a 2 h pair would take a 3.5 s grid."""
+    from headcheck.align import offset as O
+
+    rng = np.random.default_rng(5)
+
+    def truth(s):
+        return (355.0 + 20.0 * np.sin(2 * np.pi * s / 1800.0) + 2.0 * np.sin(2 * np.pi * s / 9.0)) % 360.0
+
+    tt = np.arange(0.0, 7200.0, 0.1) + 0.003
+    tr = np.arange(0.0, 7200.0, 0.2)
+    off = 0.012
+    ht = (truth(tt) + rng.normal(0, 0.01, tt.size)) % 360.0
+    hr = (truth(tr) + rng.normal(0, 0.005, tr.size)) % 360.0
+    monkeypatch.setattr(O, "OFFSET_GRID", 2048)
+    e = O.estimate_offset_arrays(tt + off, ht, tr, hr)
+    assert e.grid_step_s == pytest.approx(O.MAX_GRID_STEP_S)
+    assert abs(e.offset_s - off) < 5 * e.sd_s + 1e-4
+    monkeypatch.setattr(O, "MAX_GRID_STEP_S", float("inf"))  # the former rule: 7200 s / 2048
+    bad = O.estimate_offset_arrays(tt + off, ht, tr, hr)  # -0.38 +- 0.001 s
+    assert bad.grid_step_s > 3.5 and abs(bad.offset_s - off) > 10 * max(bad.sd_s, e.sd_s)

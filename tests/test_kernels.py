@@ -253,35 +253,6 @@ def test_cold_start_policy_and_notifier(monkeypatch, tmp_path):
     kernels.set_notifier(None)
 
 
-def test_job_sizes_the_policy_by_the_whole_job(monkeypatch):
-    """A small call inside ``kernels.job(n)`` decides as a call of n elements: a chunk of a large
-    streamed log gets the kernels, the same chunk alone does not; the job ends with the block."""
-    monkeypatch.setenv("HEADCHECK_JIT", "auto")
-    monkeypatch.setattr(kernels, "_STATE", {"mod": K, "cached": True})
-    assert kernels.get(1000) is None
-    with kernels.job(kernels.MIN_SIZE):
-        assert kernels.get(1000) is K
-        with kernels.job(10):  # an inner, smaller job does not shrink the outer one
-            assert kernels.get(1000) is K
-    assert kernels.get(1000) is None
-    with kernels.job(kernels.MIN_SIZE - 1):
-        assert kernels.get(1000) is None
-    monkeypatch.setenv("HEADCHECK_JIT", "0")
-    with kernels.job(10 ** 9):
-        assert kernels.get(10 ** 9) is None
-
-
-def test_stream_job_size_from_the_files(tmp_path):
-    """stream sizes its job from the files' bytes (JOB_BYTES_PER_SAMPLE per sample)."""
-    from headcheck import stream
-
-    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
-    a.write_bytes(b"x" * (stream.JOB_BYTES_PER_SAMPLE * 1000))
-    b.write_bytes(b"x" * (stream.JOB_BYTES_PER_SAMPLE * 500 + 3))
-    assert stream.job_samples(a, b) == 1500
-    assert stream.job_samples(a, tmp_path / "missing.csv") == 1000
-
-
 def test_compile_all_notifies_once_when_compiling(monkeypatch):
     monkeypatch.setattr(kernels, "_STATE", {"mod": K})
     monkeypatch.setattr(kernels, "cached", lambda: False)

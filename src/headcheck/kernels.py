@@ -7,8 +7,8 @@ tests compare the two paths. Kernels are compiled on first use and cached on dis
 (``cache=True``), so only the first run on a machine pays the compilation.
 
 When the kernels run (``HEADCHECK_JIT=auto``, the default): for arrays of at least
-:data:`MIN_SIZE` elements, or inside a :func:`job` of that size, when the compiled cache exists
-(then they pay for the ~0.4 s and ~110 MB that importing numba costs a process), and without a cache only from :data:`COLD_MIN_SIZE`
+:data:`MIN_SIZE` elements when the compiled cache exists (then they pay for the ~0.4 s and
+~110 MB that importing numba costs a process), and without a cache only from :data:`COLD_MIN_SIZE`
 elements, where compiling them once (:data:`COLD_COMPILE_S`, measured) costs less than the
 numpy path loses; below that the numpy path runs and nothing stalls. ``HEADCHECK_JIT=0``
 turns them off, ``HEADCHECK_JIT=always`` uses them at any array size (compiling if needed).
@@ -22,9 +22,8 @@ else here is for headcheck's own modules.
 from __future__ import annotations
 
 import os
-from contextlib import contextmanager
 
-__all__ = ["MIN_SIZE", "COLD_MIN_SIZE", "COLD_COMPILE_S", "mode", "get", "job", "cached", "will_compile",
+__all__ = ["MIN_SIZE", "COLD_MIN_SIZE", "COLD_COMPILE_S", "mode", "get", "cached", "will_compile",
            "set_notifier", "compile_all", "split_rows", "release_free_memory"]
 
 _STATE: dict = {}
@@ -141,7 +140,6 @@ def get(size: int | None = None):
     m = mode()
     if size is None:  # the module itself (tests, warm-up): no size policy
         return None if m == "off" else _load()
-    size = max(int(size), _STATE.get("job", 0))  # a chunk of a large job counts as the job
     if m == "off" or (m == "auto" and size < MIN_SIZE):
         return None
     if not _STATE.get("cached") and not cached():
@@ -151,25 +149,6 @@ def get(size: int | None = None):
             return None
         compile_all()  # all at once (notified): the next process finds a complete cache
     return _load()
-
-
-@contextmanager
-def job(size: int):
-    """Within the block, size the policy of :func:`get` by the whole job of ``size`` samples
-    (at least): a stream that aligns a 120 h log chunk by chunk is as large as that log, not
-    as one of its chunks, and should pay for numba when the whole log would.
-
-    Examples
-    --------
-    >>> with job(10 ** 9):
-    ...     pass  # here get(1000) decides as get(10 ** 9) would
-    """
-    prev = _STATE.get("job", 0)
-    _STATE["job"] = max(prev, int(size))
-    try:
-        yield
-    finally:
-        _STATE["job"] = prev
 
 
 def compile_all() -> bool:

@@ -71,7 +71,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernels
 from .align import gap_record, gaps, pairing, rate
 from .align import offset as offset_est
 from .errors import InputError
@@ -81,7 +80,7 @@ from .jsonout import clean as _f  # NaN/inf -> None: the one JSON rule
 
 
 __all__ = ["stream_moments", "StreamResult", "StreamDiagnostics", "BlockSummary", "LiveAligner", "LEFT_OUT",
-           "OFFSET_BLOCK_S", "ACOV_MAX_LAG_S", "JOB_BYTES_PER_SAMPLE", "job_samples"]
+           "OFFSET_BLOCK_S", "ACOV_MAX_LAG_S"]
 
 #: Default length (s of reference time) of the blocks on which the clock offset is estimated.
 OFFSET_BLOCK_S = 1200.0
@@ -1014,30 +1013,10 @@ def stream_moments(tested_path, reference_path, *, tolerance_s=None, max_gap_s=N
     rk = dict(reference_kw or {})
     pair_name = f"{tested_path} vs {reference_path}"
 
-    with kernels.job(job_samples(tested_path, reference_path)):  # the kernels' policy sees the whole job
-        return _stream(tested_path, reference_path, tk, rk, pair_name, offset, tolerance_s=tolerance_s,
-                       max_gap_s=max_gap_s, interpolate=interpolate, compensate_rate=compensate_rate,
-                       max_offset_s=max_offset_s, chunk_bytes=chunk_bytes, offset_block_s=offset_block_s,
-                       diagnostics=diagnostics, acov_max_lag_s=acov_max_lag_s)
-
-
-#: Bytes per logged sample assumed to size a streamed job from its files (the shortest common
-#: lines: ``1717200000.01,123.45`` CSV rows are ~21-23 bytes, NMEA lines 30-50).
-JOB_BYTES_PER_SAMPLE = 24
-
-
-def job_samples(*paths) -> int:
-    """Samples the files hold, about (their bytes / JOB_BYTES_PER_SAMPLE; 0 for a path that
-    is not a regular file): the size :func:`headcheck.kernels.job` is given for a stream."""
-    import os
-
-    n = 0
-    for p in paths:
-        try:
-            n += os.path.getsize(p) // JOB_BYTES_PER_SAMPLE
-        except (OSError, TypeError):
-            pass
-    return n
+    return _stream(tested_path, reference_path, tk, rk, pair_name, offset, tolerance_s=tolerance_s,
+                   max_gap_s=max_gap_s, interpolate=interpolate, compensate_rate=compensate_rate,
+                   max_offset_s=max_offset_s, chunk_bytes=chunk_bytes, offset_block_s=offset_block_s,
+                   diagnostics=diagnostics, acov_max_lag_s=acov_max_lag_s)
 
 
 def _stream(tested_path, reference_path, tk, rk, pair_name, offset, *, tolerance_s, max_gap_s, interpolate,

@@ -1,7 +1,8 @@
 """Clock offset between two heading logs (tested clock minus reference clock, seconds).
 
 Method (beyond the paper): the heading rates of both channels on a common grid (step: the
-slower median period, coarsened to at most :data:`OFFSET_GRID` points), cells inside a gap
+slower median period, coarsened to at most :data:`OFFSET_GRID` points but never beyond
+:data:`MAX_GRID_STEP_S`), cells inside a gap
 left out; their FFT cross-correlation (numpy's FFT, zero-padded to a 5-smooth length) within
 +-max_offset_s; a parabola through the peak;
 then up to :data:`GN_STEPS` Gauss-Newton steps of the regression x(t) = u_t(t + d) - u_r(t) ~
@@ -29,7 +30,7 @@ from . import gaps as _gaps
 from ._fast import dot, search_sorted, unwrap360, unwrap_take, wrap180_owned
 from ._prep import Prep
 
-__all__ = ["DEFAULT_MAX_OFFSET_S", "OFFSET_GRID", "OFFSET_BLOCKS", "OffsetEstimate", "estimate_offset",
+__all__ = ["DEFAULT_MAX_OFFSET_S", "OFFSET_GRID", "MAX_GRID_STEP_S", "OFFSET_BLOCKS", "OffsetEstimate", "estimate_offset",
            "estimate_offset_arrays", "interp", "interp_unwrapped"]
 
 #: Default search window of the offset estimate (+- s).
@@ -50,6 +51,13 @@ GN_TOL = 1e-5
 #: Half-span (s) of the central difference of the reference rate used as the regressor: long
 #: enough that its noise does not attenuate the slope (errors in variables).
 REGRESSOR_HALF_SPAN_S = 0.5
+
+#: The grid is never coarsened beyond this step (s), whatever the length of the logs (only a
+#: slower channel's own period may be longer): the regressor's central difference spans
+#: 2 x REGRESSOR_HALF_SPAN_S, and a coarser grid widens it over the shortest periods of the heading
+#: motion (sea-wave yaw, 5-15 s), which biases the slope. A 120 h pair at 50 Hz coarsened to its
+#: 1 << 17 points (a 3.3 s grid) gave -0.0889 +- 0.0001 s for a 0.012 s offset.
+MAX_GRID_STEP_S = REGRESSOR_HALF_SPAN_S
 
 _MIN_OVERLAP_STEPS = 8    # overlap needed, in grid steps
 _MIN_LAGS = 2             # lags needed on each side of zero
@@ -183,8 +191,8 @@ def _grid(tt, tr, prep):
         raise ValueError("overlap too short to estimate a clock offset")
     n = int((hi - lo) / g)
     if n > OFFSET_GRID:  # a coarser grid is enough: the regression steps refine below the step
-        g = (hi - lo) / OFFSET_GRID
-        n = OFFSET_GRID
+        g = max(g, min((hi - lo) / OFFSET_GRID, MAX_GRID_STEP_S))
+        n = int((hi - lo) / g)
     return lo, g, n
 
 

@@ -139,15 +139,7 @@ def central_rate_at(t, u_at, idx, max_gap, period, big):
     good = inner & (dtw > 0) & (dtw <= 2 * k * h + max_gap)
     if big.size:  # no gap step s with idx - k <= s < idx + k
         good &= np.searchsorted(big, i_hi, side="left") == np.searchsorted(big, i_lo, side="left")
-    omega = np.zeros(m)
-    span = np.ones(m)
-    g = np.flatnonzero(good)
-    if g.size:
-        dg = dtw[g]
-        if u_at is not None:
-            omega[g] = (u_at(i_hi[g]) - u_at(i_lo[g])) / dg
-        span[g] = dg
-    return omega, good, span
+    return _masked_rates(good, dtw, u_at, lambda g: (i_lo[g], i_hi[g]))
 
 
 def _central_rate_range(t, u_at, a, m, k, widest, big):
@@ -162,13 +154,21 @@ def _central_rate_range(t, u_at, a, m, k, widest, big):
     if bool(good.all()):
         omega = np.zeros(m) if u_at is None else (u_at(slice(a + k, a + k + m)) - u_at(slice(a - k, a - k + m))) / dtw
         return omega, good, dtw
-    omega = np.zeros(m)
-    span = np.ones(m)
+    return _masked_rates(good, dtw, u_at, lambda g: (g + (a - k), g + (a + k)))
+
+
+def _masked_rates(good, dtw, u_at, ends):
+    """(omega, good, span) from the windows' spans ``dtw``: omega = (u(hi) - u(lo)) / span where
+    ``good`` (0 elsewhere, and 0 everywhere without ``u_at``), span 1 where not good; ``ends(g)``
+    gives the (lo, hi) indices of the good windows g."""
+    omega = np.zeros(good.size)
+    span = np.ones(good.size)
     g = np.flatnonzero(good)
     if g.size:
         dg = dtw[g]
         if u_at is not None:
-            omega[g] = (u_at(g + (a + k)) - u_at(g + (a - k))) / dg
+            lo, hi = ends(g)
+            omega[g] = (u_at(hi) - u_at(lo)) / dg
         span[g] = dg
     return omega, good, span
 
