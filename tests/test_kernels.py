@@ -238,7 +238,7 @@ def test_cold_start_policy_and_notifier(monkeypatch, tmp_path):
     calls = []
     monkeypatch.setattr(kernels, "compile_all", lambda: calls.append("compile") or True)
     kernels.set_notifier(lambda msg: calls.append(msg))
-    assert kernels.get(kernels.MIN_SIZE) is None            # cold and small: numpy
+    assert kernels.get(kernels.COLD_MIN_SIZE - 1) is None   # cold and small: numpy
     assert not kernels.will_compile(kernels.COLD_MIN_SIZE - 1)
     assert kernels.will_compile(kernels.COLD_MIN_SIZE)
     assert calls == []

@@ -71,7 +71,7 @@ def test_forms_match_datetime(ds, kind):
         want = [d.replace(microsecond=0, tzinfo=UTC).timestamp() for d in ds]
     elif kind == "fmt_mdy_f":
         time_format = "%m/%d/%y %H:%M:%S.%f"
-        ds = [d.replace(year=2000 + d.year % 69) for d in ds]  # %y: 00-68 -> 20xx
+        ds = [d.replace(year=2000 + d.year % 69, day=min(d.day, 28)) for d in ds]  # %y: 00-68 -> 20xx (no Feb 29)
         texts = [d.strftime(time_format) for d in ds]
         want = [d.replace(tzinfo=UTC).timestamp() for d in ds]
     else:

@@ -29,13 +29,15 @@ __all__ = ["MIN_SIZE", "COLD_MIN_SIZE", "COLD_COMPILE_S", "mode", "get", "cached
 _STATE: dict = {}
 
 
-#: Jobs smaller than this stay with numpy even when the compiled cache exists. Importing numba
-#: and loading the cached kernels costs a process ~0.35-0.5 s and ~110 MB of RSS (measured on
-#: the 1 h and 12 h bench pairs, bench/bench_scaling.py: 1.53 s / 210 MB with kernels against
-#: 1.16 s / 100 MB without on 1 h), while the kernels save ~0.1 s per 4.3 M lines read and a
-#: few hundredths per align() of that size over the numpy paths: they pay only from ~2 x 10^7
-#: samples (a 120 h log at 50 Hz), in memory or streamed (:func:`job`).
-MIN_SIZE = 20_000_000
+#: Arrays smaller than this stay with numpy even when the compiled cache exists. Importing numba
+#: and loading the cached kernels costs a process ~0.35-0.5 s and ~110 MB of RSS, and the numpy
+#: paths are now as fast on whole jobs (bench/bench_scaling.py, 2 cores): 1 h pair 1.53 s / 210 MB
+#: with kernels against 1.16 s / 100 MB without; 120 h in memory (6.5 e7 samples) 9.22 s /
+#: 2462 MB against 8.53 s / 2040 MB; 120 h streamed 18.6 s / 303 MB against 19.8 s / 173 MB.
+#: So "auto" uses them only from 10^8 samples (~280 h at 100 Hz, beyond what was measured);
+#: ``HEADCHECK_JIT=always`` uses them at any size. numba is an optional extra (``pip install
+#: headcheck[jit]``); the tests install it to compare both paths.
+MIN_SIZE = 100_000_000
 
 #: Without a compiled cache the kernels are compiled only for arrays at least this long. Measured
 #: (bench/bench_stream.py --cold, 2 busy cores): compiling every core kernel costs COLD_COMPILE_S
