@@ -33,6 +33,7 @@ in ``docs/diagnostics.md``. The functions named like their module (``stationarit
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -250,6 +251,16 @@ def diagnose(x, t, *, sigma_ref=None, reference_law="normal", segments=None,
     removed = [c for c in per if c.removed]
     vu = _guarded("variance", skipped, lambda: variance_uncertainty(run, periodic=removed),
                   lambda: _iid_variance(run))
+    # The Allan deviation of the residual (a removed sinusoid would dominate adev^2 tau near P/2)
+    # runs on a second thread beside the mean, stationarity and law checks: it only reads the
+    # residual array (made here first, in this thread), and numpy releases the GIL in its passes.
+    periods = tuple(c.period_s for c in removed)
+    _guarded("allan", {}, lambda: run.residual1(periods), lambda: None)  # a failure is allan's, below
+    allan_skipped: dict[str, str] = {}
+    pool = ThreadPoolExecutor(1)
+    allan_job = pool.submit(_guarded, "allan", allan_skipped,
+                            lambda: allan(run.residual1(periods), rate, segments=segments), lambda: None)
+    pool.shutdown(wait=False)
     mu = _guarded("mean", skipped, lambda: mean_uncertainty(run, periodic=removed),
                   lambda: _iid_mean(run))
     st = _guarded("stationarity", skipped,
@@ -266,11 +277,8 @@ def diagnose(x, t, *, sigma_ref=None, reference_law="normal", segments=None,
                        lambda: None)
         if law is not None and law.skipped:
             skipped.setdefault("law", law.reason)
-    # Allan deviation of the residual: a removed sinusoid would dominate adev^2 tau near P/2
-    al = _guarded("allan", skipped,
-                  lambda: allan(run.residual1(tuple(c.period_s for c in removed)), rate,
-                                segments=segments),
-                  lambda: None)
+    al = allan_job.result()
+    skipped.update(allan_skipped)
     if al is not None and al.skipped:
         skipped.setdefault("allan", al.reason)
     n_sch = T / SCHULER_PERIOD_S
