@@ -433,6 +433,9 @@ def _same_alignment(got, ref):
     assert got.to_dict() == ref.to_dict()
 
 
+# degenerate draws (repeated stamps, a channel all in gaps) divide by zero steps in both the
+# new and the reference path, as np.gradient does: the warnings are expected, the values compared
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
 @given(st.integers(0, 10_000), st.sampled_from([{}, {"offset": "auto"}, {"offset": 0.37}, {"compensate_rate": False},
                                                 {"tolerance_s": 0.05, "max_gap_s": 2.0}]),
        st.sampled_from([7, 64, 1 << 16]), st.booleans())
@@ -511,6 +514,9 @@ def test_nearest_blocks_match_brute_force_across_blocks(ts, tf, tol, block):
     np.testing.assert_array_equal(got, _brute_nearest(ts, tf, tol))
 
 
+# degenerate draws (repeated stamps, a channel all in gaps) divide by zero steps in both the
+# new and the reference path, as np.gradient does: the warnings are expected, the values compared
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
 @given(st.integers(0, 2**31 - 1), st.sampled_from([0.0, 0.0123, -3.3, 1e-9]))
 @settings(max_examples=100, deadline=None)
 def test_exact_helpers_equal_numpy(seed, shift):

@@ -137,3 +137,26 @@ def test_checks_name_the_argument_and_range():
                           (checks.non_negative, ("eps_ref", "a"), "eps_ref must be a number")]:
         with pytest.raises(ValueError, match=msg):
             fn(*args)
+
+
+@given(st.integers(0, 2**31 - 1), st.sampled_from(["regular", "jitter", "holes", "ties", "short"]),
+       st.sampled_from([0.0, 1717200000.0, -3.3]))
+@settings(max_examples=80, deadline=None)
+def test_median_step_is_numpys_median_of_the_steps(seed, kind, shift):
+    """stats.steps.median_step equals np.median(np.diff(t - shift)) exactly, on stamps where the
+    counting check holds (regular, ties) and where it falls back (jitter, holes)."""
+    from headcheck.stats.steps import median_step
+
+    rng = np.random.default_rng(seed)
+    n = 3 if kind == "short" else int(rng.integers(5000, 40000))
+    t = 1717200000.0 + np.arange(n) * 0.02
+    if kind == "jitter":
+        t = t + rng.normal(0, 0.003, n)
+        t.sort()
+    elif kind == "holes":
+        t = np.delete(t, rng.choice(n, n // 3, replace=False))
+    elif kind == "ties":
+        t = np.round(t, 1)
+    want = float(np.median(np.diff(t - shift)))
+    got = median_step(t, shift)
+    assert got == want or (np.isnan(got) and np.isnan(want))

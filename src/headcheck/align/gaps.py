@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import kernels
+from ..stats.steps import median_step, stamp_steps
 from ._fast import BLOCK
 
 __all__ = ["GAP_PERIODS", "median_period", "max_gap", "gap_intervals", "inside", "segments"]
@@ -20,66 +21,9 @@ GAP_PERIODS = 3.0
 
 
 def median_period(t, shift: float = 0.0) -> float:
-    """Median step of the stamps t (s); NaN with fewer than two stamps.
-
-    Exactly ``np.median(np.diff(t - shift))`` (a selection kernel on large arrays; a counting
-    check on regular stamps; ``shift`` is subtracted block by block, no shifted copy)."""
-    if len(t) <= 1:
-        return float("nan")
-    K = kernels.get(len(t))
-    if K is not None and isinstance(t, np.ndarray) and t.dtype == np.float64 and t.ndim == 1 and shift == 0.0:
-        ok, v = K.median_step(t)
-        if ok:
-            return float(v)
-    if isinstance(t, np.ndarray) and t.dtype == np.float64 and t.ndim == 1 and t.size > _COUNT_MEDIAN_MIN:
-        v = _median_step_by_count(t, float(shift))
-        if v is not None:
-            return v
-    if shift != 0.0:
-        t = np.asarray(t) - shift
-    # overwrite_input: the same partition and value, without a second copy of the steps
-    return float(np.median(np.diff(t), overwrite_input=True))
-
-
-#: Series longer than this try the counting median of their steps first.
-_COUNT_MEDIAN_MIN = 4096
-
-
-def _steps(t, a, b, shift, out=None):
-    """(t[a+1:b+1] - shift) - (t[a:b] - shift), i.e. np.diff(t - shift)[a:b]."""
-    if shift == 0.0:
-        return np.subtract(t[a + 1:b + 1], t[a:b], out=out)
-    return np.subtract(t[a + 1:b + 1] - shift, t[a:b] - shift, out=out)
-
-
-def _median_step_by_count(t, shift=0.0):
-    """``np.median(np.diff(t))`` when a candidate proves to be it, else None.
-
-    The candidate is the middle step of a strided sample of the steps; it is the median if, by
-    exact counts over all steps (in blocks), both middle ranks hold it (then numpy's mean of the
-    two middle values is the candidate itself). Regular stamps take a few distinct steps, so
-    the candidate nearly always holds; irregular ones fall back to numpy's partition."""
-    n1 = t.size - 1
-    stride = max(1, n1 // 2048)
-    i = np.arange(0, n1, stride)
-    ds = (t[i + 1] - shift) - (t[i] - shift)
-    m0 = float(np.partition(ds, ds.size // 2)[ds.size // 2])
-    if not np.isfinite(m0):
-        return None
-    lt = le = gt = 0
-    d = np.empty(min(BLOCK, n1))
-    m = np.empty(d.size, dtype=bool)
-    for a in range(0, n1, BLOCK):
-        b = min(a + BLOCK, n1)
-        dd, mm = d[:b - a], m[:b - a]
-        _steps(t, a, b, shift, out=dd)
-        lt += int(np.count_nonzero(np.less(dd, m0, out=mm)))
-        le += int(np.count_nonzero(np.less_equal(dd, m0, out=mm)))
-        gt += int(np.count_nonzero(np.greater(dd, m0, out=mm)))
-    if le + gt != n1:  # a NaN step: numpy's median is NaN
-        return None
-    ranks = (n1 // 2,) if n1 % 2 else (n1 // 2 - 1, n1 // 2)
-    return m0 if all(lt <= k < le for k in ranks) else None
+    """Median step of the stamps t (s); NaN with fewer than two stamps: THE period of the gap
+    rule, :func:`headcheck.stats.steps.median_step` (exactly ``np.median(np.diff(t - shift))``)."""
+    return median_step(t, shift)
 
 
 def max_gap(period_s: float, max_gap_s: float | None = None) -> float:
@@ -118,7 +62,7 @@ def gap_intervals(t, max_gap: float, shift: float = 0.0):
         parts = [np.zeros(0, dtype=np.int64)]
         for a in range(0, n1, BLOCK):
             b = min(a + BLOCK, n1)
-            parts.append(np.flatnonzero(_steps(t, a, b, shift, out=d[:b - a]) > max_gap) + a)
+            parts.append(np.flatnonzero(stamp_steps(t, a, b, shift, out=d[:b - a]) > max_gap) + a)
         i = np.concatenate(parts)
     if shift != 0.0:
         return t[i] - shift, t[i + 1] - shift, i

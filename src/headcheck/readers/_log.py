@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..jsonout import clean
+from ..stats.steps import median_step
 
 #: Optional navigation series of :class:`readers.navigation.NavigationSeries` (by name).
 _NAV_SERIES = ("lat_deg", "lon_deg", "speed_kn", "course_deg", "rot_deg_s", "roll_deg", "pitch_deg")
@@ -67,8 +68,7 @@ class HeadingLog:
 
     def median_period(self) -> float:
         """Median sampling period in seconds (NaN with fewer than 2 samples)."""
-        # overwrite_input: the steps are a temporary (the same value, without a second copy)
-        return float(np.median(np.diff(self.t), overwrite_input=True)) if self.t.size > 1 else float("nan")
+        return median_step(self.t)
 
     def to_dict(self) -> dict:
         """JSON-ready summary, without the arrays."""

@@ -3,6 +3,7 @@
 ``moments``   exact mergeable moments (:class:`Moments`)
 ``intervals`` THE K(P), the interval type, effective dof and the scaled chi-square law
 ``autocorr``  THE autocovariance, Sokal window and n_eff (DIAG's module)
+``steps``     THE median step of stamps (a log's period, the gap rule's unit)
 """
 
 from __future__ import annotations
