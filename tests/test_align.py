@@ -569,6 +569,20 @@ def test_exact_helpers_equal_numpy(seed, shift):
     ug = np.nan_to_num(u)
     p, mg = float(rng.choice([0.02, 0.1, 0.5])), float(rng.choice([0.06, 0.3, 3.0]))
     om, ok, sp = rate.central_rate(t, ug, mg, period=p)
+    # the window rule written out per sample: u[i+k] - u[i-k] over a window of span > 0 and
+    # <= 2 k p + max_gap holding no step longer than max_gap; no window within k of an end
+    k = rate.central_k(p)
+    for i in rng.choice(n, min(n, 200), replace=False):
+        lo_, hi_ = i - k, i + k
+        valid = lo_ >= 0 and hi_ < n and n > 2 * k
+        if valid:
+            w = t[hi_] - t[lo_]
+            valid = w > 0 and w <= 2 * k * p + mg and not np.any(np.diff(t[lo_:hi_ + 1]) > mg)
+        assert ok[i] == valid
+        if valid:
+            assert om[i] == (ug[hi_] - ug[lo_]) / (t[hi_] - t[lo_]) and sp[i] == t[hi_] - t[lo_]
+        else:
+            assert om[i] == 0.0 and sp[i] == 1.0
     big = gaps.gap_intervals(t, mg)[2]
     for ii in (idx, np.unique(idx), np.arange(n // 3, n // 3 + n // 2)):
         o2, k2, s2 = rate.central_rate_at(t, lambda i: ug[i], ii, mg, p, big)

@@ -555,8 +555,12 @@ def test_fixed_csv_file_pieces_equal_polars(tmp_path, monkeypatch, piece, jit, b
     calls = []
     real = R.table.fixed_csv_file
     monkeypatch.setattr(R.table, "fixed_csv_file", lambda *a, **k: calls.append(real(*a, **k)) or calls[-1])
+    rescans = []
+    real_rows = R.table.fixed_csv_rows
+    monkeypatch.setattr(R.table, "fixed_csv_rows", lambda *a, **k: rescans.append(1) or real_rows(*a, **k))
     log = read_heading(p)
     assert len(calls) == 1 and log.lines == n and accounted(log)
+    assert not rescans  # a plain file that breaks the layout is not scanned a second time
     assert (calls[0] is None) == (bad_row is not None)
     if bad_row is None:
         ref = pl.read_csv(p, schema_overrides={"time": pl.Float64, "heading": pl.Float64})

@@ -26,6 +26,7 @@ import numpy as np
 
 from .. import kernels
 from ..errors import InputError
+from ..stats.autocorr import fast_len
 from . import gaps as _gaps
 from ._fast import dot, search_sorted, unwrap360, unwrap_take, wrap180_owned
 from ._prep import Prep
@@ -166,22 +167,6 @@ def interp_unwrapped(q, t, h, jumps, increasing=False):
 _INTERP_CHUNK = 1 << 15
 
 
-def _fast_len(n: int) -> int:
-    """Smallest 2^a 3^b 5^c >= n (a length numpy's FFT handles quickly)."""
-    best = 1 << max(int(n - 1).bit_length(), 0)
-    f5 = 1
-    while f5 < best:
-        f35 = f5
-        while f35 < best:
-            m = f35
-            while m < n:
-                m *= 2
-            best = min(best, m)
-            f35 *= 3
-        f5 *= 5
-    return best
-
-
 def _grid(tt, tr, prep):
     """Common grid (start, step, n) over the overlap; ValueError if too short."""
     p_t, p_r = prep.period(tt), prep.period(tr)
@@ -201,7 +186,7 @@ def _peak(rt, rr, g, n, max_offset_s):
     K = int(min(max_offset_s / g, n // _MAX_LAG_FRACTION))
     if K < _MIN_LAGS:
         raise ValueError("search window too small for the sampling period")
-    m = _fast_len(rt.size + K + 1)  # zero padding: no circular wrap within +-K
+    m = fast_len(rt.size + K + 1)  # zero padding: no circular wrap within +-K
     C = np.fft.irfft(np.fft.rfft(rt, m) * np.conj(np.fft.rfft(rr, m)), m)
     lags = np.arange(-K, K + 1)
     c = C[lags % m]

@@ -142,8 +142,8 @@ def nearest_blocks(ts, tf, tol, shift=0.0, shift_slow=0.0):
 
 
 def faster_counts(tf, used, lo, hi, gs_slow, ge_slow, shift=0.0) -> tuple:
-    """Samples used and ``count_status(faster_status(...))`` of the faster channel (the rule of
-    :func:`faster_status`, counted in blocks without a status array); the stamps are
+    """Samples used and ``count_status(faster_status(...))`` of the faster channel, the rule of
+    :func:`faster_status` applied block by block (no full-size status array); the stamps are
     ``tf - shift``.
 
     Returns
@@ -152,25 +152,16 @@ def faster_counts(tf, used, lo, hi, gs_slow, ge_slow, shift=0.0) -> tuple:
     counts : dict
         {reason: count}, zeros left out, in the order of :data:`STATUS`.
     """
-    n_used = n_out = n_gap = 0
+    n_used, c = 0, {}
     for a in range(0, tf.size, PAIR_BLOCK):
         t = tf[a:a + PAIR_BLOCK]
         if shift != 0.0:
             t = t - shift
         u = used[a:a + PAIR_BLOCK]
-        nu = int(np.count_nonzero(u))
-        n_used += nu
-        free = ~u
-        out = np.less(t, lo)
-        out |= t > hi
-        out &= free
-        n_out += int(np.count_nonzero(out))
-        if gs_slow.size:
-            free &= ~out
-            free &= _gaps.inside(t, gs_slow, ge_slow)
-            n_gap += int(np.count_nonzero(free))
-    c = {"outside_overlap": n_out, "in_gap": n_gap, "unpaired": tf.size - n_used - n_out - n_gap}
-    return n_used, {name: c[name] for name in STATUS.values() if c[name]}
+        n_used += int(np.count_nonzero(u))
+        for name, k in count_status(faster_status(t, u, lo, hi, gs_slow, ge_slow)).items():
+            c[name] = c.get(name, 0) + k
+    return n_used, {name: c[name] for name in STATUS.values() if c.get(name)}
 
 
 def nearest_distance(ts, tf):

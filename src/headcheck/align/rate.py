@@ -79,20 +79,11 @@ def central_rate(t, u, max_gap, span_s=RATE_SPAN_S, period=None):
     k = central_k(h, span_s)
     if n <= 2 * k:
         return omega, ok, span
-    dtw = t[2 * k:] - t[:-2 * k]
-    good = (dtw > 0) & (dtw <= 2 * k * h + max_gap)
-    # no step inside the window longer than max_gap (a gap)
-    step = np.diff(t)
-    big = np.flatnonzero(step > max_gap)
-    if big.size:
-        c = np.zeros(n, dtype=np.int64)
-        c[big + 1] = 1
-        c = np.cumsum(c)  # gap count up to each sample
-        good &= (c[2 * k:] - c[:-2 * k]) == 0
+    # THE window rule (central_rate_at) on the inner samples k .. n-k-1; the k at each end
+    # have no window
+    big = np.flatnonzero(np.diff(t) > max_gap)  # the gap steps
     sl = slice(k, n - k)
-    omega[sl] = np.where(good, (u[2 * k:] - u[:-2 * k]) / np.where(good, dtw, 1.0), 0.0)
-    ok[sl] = good
-    span[sl] = np.where(good, dtw, 1.0)
+    omega[sl], ok[sl], span[sl] = _central_rate_range(t, lambda i: u[i], k, n - 2 * k, k, 2 * k * h + max_gap, big)
     return omega, ok, span
 
 

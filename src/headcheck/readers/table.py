@@ -305,7 +305,8 @@ def read_table(path, fmt, columns_wanted, *, decimal=".", src: Source | None = N
     header_line = skip + 1 if header else None
     fixed = (columns_wanted and header and decimal == "." and len(set(names)) == len(names)
              and all(c in names for c in columns_wanted))
-    if fixed and off is not None:
+    offered = fixed and off is not None and src.plain  # fixed_csv_file decides for a plain file
+    if offered:
         nf = fixed_csv_file(src, off, sep, names, list(columns_wanted))
         if nf is not None:
             return TableData(nf, LineRange(first + 1, nf.height), nf.height, names, sep, Tally(), {}, src,
@@ -315,7 +316,9 @@ def read_table(path, fmt, columns_wanted, *, decimal=".", src: Source | None = N
         off = data.size
     body = data[off:]
     del data
-    if fixed and body.size >= FIXED_MIN_BYTES:
+    # the decoded text of a compressed or re-encoded file (not offered above) is tried here;
+    # a plain file that did not fit its fixed layout is not scanned a second time
+    if fixed and not offered and body.size >= FIXED_MIN_BYTES:
         nf = fixed_csv_rows(body, sep, names, list(columns_wanted))
         if nf is not None:
             return TableData(nf, LineRange(first + 1, nf.height), nf.height, names, sep, Tally(), {}, src,
