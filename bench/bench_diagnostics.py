@@ -19,8 +19,9 @@ Prints
   heavy packages that were imported (none expected, scipy.fft included);
 * accuracy: the numbers the fast paths produce against independent computations on the same
   series (statsmodels' KPSS / ADF on the same block means, scipy's normaltest, n_eff from the
-  full lag range instead of the lazily computed one, the error law with every lag exact instead
-  of the long lags from block means).
+  full lag range instead of the lazily computed one, tau_var and the stationarity tests with
+  every lag exact instead of the checked block means past 2^14 lags, the error law with every lag
+  exact instead of the long lags from block means).
 
 Before/after (issue 15), measured with this bench's series and the old module side by side in
 one process on a loaded 2-core machine: see docs/diagnostics.md, "Speed".
@@ -115,6 +116,24 @@ def accuracy(x, t, segments, d, sigma_ref):
     tau = variance_time(g / g[0], run.nn).tau
     if d.variance.method == "acf":
         rows.append(("n_eff (full lag range)", d.n_eff, run.nn / tau))
+        gm = g[: run.maxlag + 1]  # diagnose's lag range, every lag exact
+        w = variance_time(gm / gm[0], run.nn)
+        rows.append(("tau_var (lags to n/4 all exact)", d.variance.tau_var, w.tau))
+        # the difference in units of tau_var's own sd, tau sqrt(2 (2M + 1) / n)
+        sd = w.tau * math.sqrt(2.0 * (2 * w.window + 1) / run.nn)
+        rows.append(("tau_var difference / its own sd", (d.variance.tau_var - w.tau) / sd, 0.0))
+    # the stationarity tests with every lag of the pieces' autocovariance exact
+    V = importlib.import_module("headcheck.diagnostics.variance")
+    S = importlib.import_module("headcheck.diagnostics.stationarity")
+    keep = S.RESIDUAL_COARSE
+    S.RESIDUAL_COARSE = {}
+    try:
+        sx = S.stationarity(x, t, segments=segments, remove=list(removed))
+    finally:
+        S.RESIDUAL_COARSE = keep
+    assert V.RESIDUAL_COARSE is keep
+    rows.append(("stationarity p_var (all lags exact)", d.stationarity.p_var, sx.p_var))
+    rows.append(("stationarity p_mean (all lags exact)", d.stationarity.p_mean, sx.p_mean))
     st = d.stationarity
     if st.decimation and math.isfinite(st.p_kpss):
         r1 = run.residual1(removed)

@@ -11,7 +11,8 @@ Writes (seeded) a 12 h, 100 Hz heading log in three layouts of the same samples 
 
 and prints the ratios label/plain and label2/plain, wall and CPU time (target <= 2: the label is a fixed-width
 field of the fixed layout, so labelled lines take the fixed-column fast path too). It also
-checks that all three give the same times and headings. Output files go to bench/out/.
+checks that all three give the same times and headings, and times ``plain`` with the pieces
+parsed on one thread against the readers' pool. Output files go to bench/out/.
 """
 
 from __future__ import annotations
@@ -117,6 +118,22 @@ def main(argv=None):
     for name in ("label", "label2"):
         print(f"RATIO {name} / plain: wall {times[name] / times['plain']:.2f}x, "
               f"CPU {cpu[name] / cpu['plain']:.2f}x (target <= 2)")
+    # pieces parsed on the readers' pool against one thread (same log; the wall time gains on
+    # 2 cores only when no other process takes the second one)
+    import headcheck.readers._pool as pool
+
+    workers = pool.workers
+    try:
+        pool.workers = lambda: 1
+        pool._STATE.clear()
+        one = read_nmea(paths["plain"])
+        t_one = best(lambda: read_nmea(paths["plain"]), args.repeat)
+    finally:
+        pool.workers = workers
+        pool._STATE.clear()
+    np.testing.assert_array_equal(one.t, ref.t)
+    print(f"plain on one thread {t_one:.3f} s, on the pool ({pool.workers()} workers) {times['plain']:.3f} s: "
+          f"{t_one / times['plain']:.2f}x")
 
 
 if __name__ == "__main__":

@@ -16,6 +16,9 @@ the benchmark's own memory does not leak into the figure):
 
 * ``memory``: ``headcheck analyze --run A --tested T --reference R --sigma-ref .. --eps-ref ..
   --sigma-max .. --offset auto --json`` (the whole pipeline with every diagnostic it runs);
+* ``default``: the same without ``--offset`` (the default: no clock-offset estimate), the issue's
+  command; the 12 ms offset left in the data makes the difference strongly correlated, so the
+  diagnostics work on a long correlation window;
 * ``stream``: the same with ``--stream`` when ``headcheck analyze --help`` lists it (else said
   and skipped);
 * ``naive``: bench_readers.naive_pair (pandas.read_csv + numpy.interp of the raw headings,
@@ -61,13 +64,13 @@ NOISE_TESTED_DEG, NOISE_REF_DEG = 0.01, 0.005
 ROW_BYTES = 23  # bench_readers.write_csv rows: '1717200000.010,123.456\n'
 NMEA_ROW_BYTES = 35  # bench_readers.write_nmea rows: '1717200000.010,$HEHDT,123.456,T*hh\n'
 PYNMEA2_LINES = 200_000  # lines pynmea2 parses per timing (then extrapolated per line)
-MODES = ("memory", "stream", "nmea", "naive", "pynmea2")
+MODES = ("memory", "default", "stream", "nmea", "naive", "pynmea2")
 HEADER = b"time,heading\n"
 # peak RSS per tested line when nothing has been measured yet in this run (issue 15: 12 h
 # in memory 760-770 MB for 4.32 M lines, ~180 B/line; pandas with two float columns and
 # its parse buffers ~ 150 B/line): only used to decide whether the larger sizes fit. Once a
 # length is measured, the growth above the 6-min pair's peak is scaled instead.
-PRIOR_B_PER_LINE = {"memory": 200.0, "naive": 150.0, "stream": 0.0, "nmea": 200.0, "pynmea2": 0.0}
+PRIOR_B_PER_LINE = {"memory": 200.0, "default": 200.0, "naive": 150.0, "stream": 0.0, "nmea": 200.0, "pynmea2": 0.0}
 
 ARGS = ["--sigma-ref", "0.005", "--eps-ref", "0.05", "--sigma-max", "0.06", "--units", "deg"]
 
@@ -210,10 +213,12 @@ def run(cmd, tmp):
 
 
 def commands(hc, paths, offset, nt=0):
-    def analyze(t, r):
-        return [*hc, "analyze", "--run", "A", "--tested", t, "--reference", r, *ARGS, "--offset", offset, "--json"]
+    def analyze(t, r, off=offset):
+        return [*hc, "analyze", "--run", "A", "--tested", t, "--reference", r, *ARGS,
+                *(["--offset", off] if off else []), "--json"]
 
     cmd = {"memory": analyze(paths["tested"], paths["reference"]),
+           "default": analyze(paths["tested"], paths["reference"], None),
            "stream": [*analyze(paths["tested"], paths["reference"]), "--stream"]}
     if "tested_nmea" in paths:
         cmd["nmea"] = analyze(paths["tested_nmea"], paths["reference_nmea"])
@@ -263,7 +268,7 @@ def main(argv=None):
     ap.add_argument("--keep", metavar="DIR", help="write the logs into DIR and keep them (default: a temporary folder)")
     ap.add_argument("--repeat", type=int, help="runs per mode (default 3 up to 12 h, 1 above)")
     ap.add_argument("--offset", default="auto", help="--offset passed to headcheck analyze (default auto)")
-    ap.add_argument("--modes", default="memory,stream,nmea,naive,pynmea2", help=f"subset of {','.join(MODES)}")
+    ap.add_argument("--modes", default="memory,default,stream,nmea,naive,pynmea2", help=f"subset of {','.join(MODES)}")
     a = ap.parse_args(argv)
     sizes = sorted(float(s) for s in a.sizes.split(",") if s.strip())
     modes = [m for m in MODES if m in a.modes.split(",")]
@@ -379,6 +384,10 @@ def main(argv=None):
     if m12 and m12["x_naive"] is not None:
         print(f"12 h in memory: {m12['x_naive']:.2f} x naive (target <= 1.0), peak RSS {m12['peak_mb']:.0f} MB "
               f"(target < 400)")
+    d12 = by.get((12.0, "default"))
+    if d12 and d12["x_naive"] is not None:
+        print(f"12 h in memory without --offset (the default, no clock-offset estimate): {d12['x_naive']:.2f} x "
+              f"naive (target <= 1.0), peak RSS {d12['peak_mb']:.0f} MB (target < 400)")
     n12, p12 = by.get((12.0, "nmea")), by.get((12.0, "pynmea2"))
     if n12 and n12["x_naive"] is not None:
         print(f"12 h NMEA pair in memory: {n12['x_naive']:.2f} x naive (target <= 1.0), peak RSS "
@@ -391,7 +400,7 @@ def main(argv=None):
         print(f"120 h streaming: {s120['s']:.1f} s (target < 60)")
     reps = sorted({(r["hours"], r["repeat"]) for r in rows})
     how = ", ".join(f"{h:g} h best of {n}" if n > 1 else f"{h:g} h one run" for h, n in reps)
-    label = {"memory": "`analyze` (in memory)", "stream": "`analyze --stream`", "naive": "naive pandas + np.interp",
+    label = {"memory": "`analyze` (in memory)", "default": "`analyze` without `--offset` (in memory)", "stream": "`analyze --stream`", "naive": "naive pandas + np.interp",
              "nmea": "`analyze`, NMEA pair (in memory)",
              "pynmea2": f"pynmea2, tested NMEA file only (extrapolated from {PYNMEA2_LINES} lines)"}
     print(f"\nREADME lines (whole processes, imports included; {how}; peak RSS = max over the runs; "

@@ -646,3 +646,168 @@ def test_offset_grid_never_coarser_than_the_regressor_span(monkeypatch):
     monkeypatch.setattr(O, "MAX_GRID_STEP_S", float("inf"))  # the former rule: 7200 s / 2048
     bad = O.estimate_offset_arrays(tt + off, ht, tr, hr)  # -0.38 +- 0.001 s
     assert bad.grid_step_s > 3.5 and abs(bad.offset_s - off) > 10 * max(bad.sd_s, e.sd_s)
+
+
+# --------------------------------------------------------------------------- pieces on two cores
+
+
+def _unsorted(lg, seed):
+    """The log with two neighbouring stamps swapped (the whole-array paths)."""
+    t = lg.t.copy()
+    i = int(np.random.default_rng(seed).integers(1, t.size - 1))
+    t[i - 1], t[i] = t[i], t[i - 1]
+    return log(t, lg.heading, lg.path)
+
+
+def _threads(mp, threads, block):
+    """Cut even small inputs into ``threads`` pieces, with pairing blocks of ``block`` samples."""
+    import headcheck.align as A
+    from headcheck.align import _par, pairing
+
+    mp.setenv("HEADCHECK_JIT", "0")
+    mp.setattr(pairing, "PAIR_BLOCK", block)
+    mp.setattr(A, "PAIR_BLOCK", block)
+    mp.setattr(_par, "MIN_ELEMENTS", 1)
+    mp.setattr(_par, "THREADS", threads)
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+@given(st.integers(0, 10_000), st.sampled_from([{}, {"offset": "auto"}, {"offset": 0.37}, {"compensate_rate": False},
+                                                {"tolerance_s": 0.05, "max_gap_s": 2.0}]),
+       st.sampled_from([5, 64, 1 << 16]), st.sampled_from([2, 3]), st.booleans(), st.booleans())
+@settings(max_examples=80, deadline=None)
+def test_pieces_on_threads_equal_one_thread(seed, kw, block, threads, swap, unsorted):
+    """align cut into pieces run on threads (the blocked pairing's two passes, the offset
+    estimate's channels, interpolations and FFTs) gives the bits of one thread: gaps, rejected
+    claimants, duplicates, NaN headings, block edges at the cuts, unsorted stamps."""
+    from headcheck.align import _par
+
+    a, b = _hostile_pair(seed)
+    if unsorted:
+        a = _unsorted(a, seed)
+    if swap:
+        a, b = b, a
+    out = {}
+    for th in (threads, 1):
+        mp = pytest.MonkeyPatch()
+        try:
+            _threads(mp, th, block)
+            assert _par.pieces(2) == th
+            try:
+                out[th] = align(a, b, **kw)
+            except Exception as e:  # noqa: BLE001 - the same failure either way
+                out[th] = e
+        finally:
+            mp.undo()
+    got, ref = out[threads], out[1]
+    if isinstance(ref, Exception):
+        assert type(got) is type(ref) and str(got) == str(ref)
+        return
+    _same_alignment(got, ref)
+
+
+def test_cuts_never_split_claimants(monkeypatch):
+    """Where an even split falls inside a run of slower samples claiming one faster sample
+    (duplicated stamps), the cut moves past the run; the pieces give one thread's pairs."""
+    import headcheck.align as A
+    from headcheck.align import _par
+
+    rng = np.random.default_rng(11)
+    tb = np.arange(2000) * 0.1  # faster: 10 Hz
+    ta = np.arange(1000) * 0.2 + 0.01
+    ta = np.sort(np.concatenate([ta, np.full(6, ta[500])]))  # claimants of one sample at the split
+    a = log(ta, ship(ta) + rng.normal(0, 0.05, ta.size), "a")
+    b = log(tb, ship(tb) + rng.normal(0, 0.02, tb.size), "b")
+    _threads(monkeypatch, 2, 64)
+    al1 = None
+    with monkeypatch.context() as m:
+        m.setattr(_par, "THREADS", 1)
+        al1 = align(a, b)
+    G = A._Geometry(a, b, a.t, a.heading, A.Prep(), None, None, 0.0)
+    edges = A._cuts(G, ta.size)
+    assert len(edges) == 3 and edges[1] > 503  # past the 7 samples at ta[503]
+    assert ta[edges[1] - 1] != ta[edges[1]]
+    _same_alignment(align(a, b), al1)
+    assert al1.rejected["reference"]["unpaired"] >= 6 - 1  # the losers of the claimant rule
+
+
+def test_treesum_fed_at_positions_from_threads():
+    """TreeSum.add_at: disjoint ranges fed in any order, from several threads, give np.sum."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from headcheck.align._fast import TreeSum
+
+    rng = np.random.default_rng(3)
+    for n in (0, 1, 127, 1000, 20_011):
+        v = rng.normal(0, 1, n) * 10.0 ** rng.uniform(-6, 6, n)
+        edges = np.unique(np.concatenate([[0, n], rng.integers(0, n + 1, 25)])).tolist()
+        parts = list(zip(edges[:-1], edges[1:]))
+        rng.shuffle(parts)
+        s = TreeSum(n, leaf=300)
+        with ThreadPoolExecutor(4) as ex:
+            list(ex.map(lambda p: s.add_at(p[0], v[p[0]:p[1]]), parts))
+        assert s.result() == float(np.sum(v))
+    s = TreeSum(10)
+    s.add_at(3, np.ones(4))
+    with pytest.raises(ValueError, match="fed 4 of 10"):
+        s.result()
+    with pytest.raises(ValueError, match="outside"):
+        s.add_at(8, np.ones(4))
+
+
+def test_par_run_order_and_errors(monkeypatch):
+    from headcheck.align import _par
+
+    monkeypatch.setattr(_par, "THREADS", 2)
+    assert _par.run([lambda i=i: i * i for i in range(5)]) == [0, 1, 4, 9, 16]
+    done = []
+
+    def slow_fail():
+        import time
+
+        time.sleep(0.01)
+        done.append(1)
+        raise KeyError("second")
+
+    with pytest.raises(KeyError, match="second"):
+        _par.run([lambda: 1, slow_fail, lambda: 3])
+    assert done == [1]  # raised after every piece finished
+    with pytest.raises(ValueError, match="first"):
+        _par.run([lambda: (_ for _ in ()).throw(ValueError("first")), slow_fail])
+    monkeypatch.setattr(_par, "MIN_ELEMENTS", 100)
+    assert _par.pieces(99) == 1 and _par.pieces(100) == 2
+    with np.errstate(divide="raise"):  # the caller's numpy error state on every thread
+        assert _par.run([lambda: np.geterr()["divide"]] * 3) == ["raise"] * 3
+
+
+@given(st.integers(0, 2**31 - 1), st.sampled_from([0.0, 0.0123, -3.3]))
+@settings(max_examples=60, deadline=None)
+def test_faster_counts_whole_blocks_equal_the_rule(seed, shift):
+    """faster_counts' shortcut (a block inside [lo, hi] that no gap overlaps: every unused
+    sample unpaired) against faster_status sample by sample: blocks at the edges of [lo, hi]
+    and of gaps, NaN and unsorted stamps."""
+    from headcheck.align import pairing
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 600))
+    t = np.cumsum(rng.choice([0.1, 0.1, 0.1, 0.1, 2.0, 0.0], n))
+    if seed % 5 == 1:
+        t[rng.integers(0, n, 2)] = np.nan
+    if seed % 5 == 2:
+        t = rng.permutation(t)
+    used = rng.random(n) < 0.6
+    tv = t - shift
+    span = float(np.nanmax(tv) - np.nanmin(tv)) if np.isfinite(tv).any() else 1.0
+    t0 = float(np.nanmin(tv)) if np.isfinite(tv).any() else 0.0
+    lo, hi = t0 + rng.uniform(-1, 0.2) * span, t0 + rng.uniform(0.8, 1.1) * span
+    k = int(rng.integers(0, 4))
+    gs = np.sort(t0 + rng.uniform(0, 1, k) * span)
+    ge = gs + rng.uniform(0, 0.05, k) * span
+    st_ = pairing.faster_status(tv, used, lo, hi, gs, ge)
+    want = (int(np.count_nonzero(st_ == 0)), pairing.count_status(st_))
+    mp = pytest.MonkeyPatch()
+    try:
+        mp.setattr(pairing, "PAIR_BLOCK", int(rng.choice([1, 7, 50])))
+        assert pairing.faster_counts(t, used, lo, hi, gs, ge, shift) == want
+    finally:
+        mp.undo()

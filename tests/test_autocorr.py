@@ -228,3 +228,38 @@ def test_coarse_long_lags_keep_the_sums_and_the_window_of_the_full_computation()
     ex = ac.autocovariance(d, n // 4, demean=False, need=lambda r: 0, coarse_beyond=K)
     assert ex.size <= K + 1
     np.testing.assert_allclose(ex, full[: ex.size], rtol=0, atol=1e-12 * full[0])
+
+
+def test_checked_coarse_lags_keep_sokal_sum_or_fall_back_to_exact():
+    """coarse_tol: the block-mean lags (b = 3 here) are kept only when their sum of rho^2 on the
+    exact lags (K/2, K] matches within COARSE_TOL x its relative sd. A slow AR(0.9999) with a
+    400-lag oscillation (Sokal's window on rho^2 at ~32 600 lags, in the coarse range): kept,
+    and tau_var, the window and convergence are those of the full computation (tau within
+    0.05 of its own sd tau sqrt(2 (2M + 1) / n), the window within 0.1 %). The same with a
+    6-lag oscillation, which blocks of 3 samples wash out (the unchecked coarse path moves
+    tau_var by > 10 %): refused, and every lag is the exact one."""
+    rng = np.random.default_rng(88)
+    n, K = 600_000, 1 << 14
+    k = np.arange(n)
+    for P, amp, kept in ((400.0, 0.5, True), (6.0, 1.0, False)):
+        d = (0.3 * rng.standard_normal(n) + ar1(rng, 0.9999, n)
+             + amp * np.sin(2 * np.pi * k / P + 0.7))
+        d -= d.mean()
+        full = ac.autocovariance(d, n // 4, demean=False)
+        kw = dict(demean=False, need=ac.sokal_need, coarse_beyond=K,
+                  coarse_blocks=ac.COARSE_FINE_BLOCKS)
+        ch = ac.autocovariance(d, n // 4, coarse_tol=ac.COARSE_TOL, **kw)
+        un = ac.autocovariance(d, n // 4, **kw)
+        assert ch.size == un.size == full.size
+        wf, wc, wu = (ac.variance_time(g / g[0], n) for g in (full, ch, un))
+        assert wf.converged and wf.window > K  # the window lies in the coarse lags
+        sd = wf.tau * math.sqrt(2 * (2 * wf.window + 1) / n)
+        np.testing.assert_allclose(ch[: K + 1], full[: K + 1], rtol=0, atol=1e-12 * full[0])
+        if kept:
+            assert np.max(np.abs(ch[K + 1 :] - full[K + 1 :])) > 0  # the block means were used
+            assert abs(wc.tau - wf.tau) < 0.05 * sd
+            assert wc.converged and abs(wc.window - wf.window) <= 1e-3 * wf.window
+        else:
+            assert abs(wu.tau / wf.tau - 1) > 0.1  # what the check prevents
+            np.testing.assert_allclose(ch, full, rtol=0, atol=1e-12 * full[0])
+            assert (wc.tau, wc.window) == pytest.approx((wf.tau, wf.window), rel=1e-12)

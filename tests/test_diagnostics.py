@@ -885,3 +885,142 @@ def test_trend_acf_from_the_pieces_equals_the_direct_one(monkeypatch, segments):
     tj = t + rng.uniform(-0.003, 0.003, n)
     dg.stationarity(x + 1e-3 * (t - t[0]), tj, segments=segments)
     assert taken[-1] is None
+
+
+# ----------------------------------------------------------------------------------------------
+# issue 15: long lags from checked block means, the second thread, the trend test's prefixes
+# ----------------------------------------------------------------------------------------------
+
+def _long_memory_cases(n):
+    """Seeded series whose Sokal window (and Geyer's sequence) need more than the exact lags:
+    a slow AR(1), a slow sinusoid + noise + a 300-sample oscillation, a random-walk piece."""
+    rng = np.random.default_rng(91)
+    k = np.arange(n)
+    return {
+        "ar1": ar1(rng, 0.99995, n) + 0.2 * rng.standard_normal(n),
+        "sine": (np.sin(2 * np.pi * k / 90_000 + 0.3) + 0.5 * rng.standard_normal(n)
+                 + 0.3 * np.sin(2 * np.pi * k / 300)),
+        "random walk": np.r_[np.zeros(n // 2), 0.01 * np.cumsum(rng.standard_normal(n - n // 2))]
+        + rng.standard_normal(n),
+    }
+
+
+@pytest.mark.parametrize("blocks", [None, 1 << 16])
+def test_coarse_long_lags_keep_the_variance_mean_and_stationarity_of_the_exact_path(
+        monkeypatch, blocks):
+    """variance.RESIDUAL_COARSE (lags past 2^14 from checked block means) against every lag
+    exact, on series whose windows lie in the coarse lags (b = 3 samples per block, and b = 10
+    with 2^16 blocks): tau_var within 1 % of its own sd tau sqrt(2 (2M + 1) / n), the window
+    within 0.1 %, convergence, method and the stationarity decision equal, the mean's sd within
+    1 % (its Geyer sequence also runs into the coarse lags here; its own relative sd is ~50 %),
+    the stationarity p values within 0.05 on the normal-score scale."""
+    import importlib
+
+    V = importlib.import_module("headcheck.diagnostics.variance")
+    S = importlib.import_module("headcheck.diagnostics.stationarity")
+    coarse = dict(V.RESIDUAL_COARSE)
+    if blocks is not None:
+        coarse["coarse_blocks"] = blocks
+    n = 600_000
+    t = np.arange(n) / 10.0
+    for name, x in _long_memory_cases(n).items():
+        got = {}
+        for mode, kw in (("coarse", coarse), ("exact", {})):
+            monkeypatch.setattr(V, "RESIDUAL_COARSE", kw)
+            monkeypatch.setattr(S, "RESIDUAL_COARSE", kw)
+            got[mode] = (dg.variance_uncertainty(x), dg.mean_uncertainty(x), dg.stationarity(x, t))
+        (vc, mc, sc), (ve, me, se) = got["coarse"], got["exact"]
+        assert ve.window > 1 << 15, name  # the window lies in the coarse lags
+        assert vc.tau_var != ve.tau_var, name  # the block means were used
+        sd = ve.tau_var * math.sqrt(2 * (2 * ve.window + 1) / n)
+        assert abs(vc.tau_var - ve.tau_var) < 0.01 * sd, name
+        assert vc.var_dx == pytest.approx(ve.var_dx, rel=0.01 * sd / ve.tau_var), name
+        assert abs(vc.window - ve.window) <= 1e-3 * ve.window, name
+        assert (vc.converged, vc.method) == (ve.converged, ve.method), name
+        assert mc.sd == pytest.approx(me.sd, rel=0.01), name
+        assert sc.stationary == se.stationary, name
+        for p in ("p_mean", "p_var", "p_trend"):
+            a, b = getattr(sc, p), getattr(se, p)
+            za, zb = (stats.norm.isf(max(v, 1e-300)) for v in (a, b))
+            assert abs(za - zb) < 0.05 or a == b, (name, p, a, b)
+
+
+class _Eager:
+    """diagnose's _SecondThread running every job as it is submitted (another serial order)."""
+
+    def submit(self, fn, *args):
+        return fn(*args)
+
+    def result(self, got):
+        return got
+
+    def shutdown(self):
+        pass
+
+
+class _Late:
+    """... every job when its result is asked for (after the variance and the mean)."""
+
+    def submit(self, fn, *args):
+        return (fn, args)
+
+    def result(self, job):
+        return job[0](*job[1])
+
+    def shutdown(self):
+        pass
+
+
+@pytest.mark.parametrize("kind", ["schuler", "plain", "constant"])
+def test_diagnose_on_two_threads_equals_the_serial_orders(monkeypatch, kind):
+    """diagnose runs the law, the Allan deviation and the stationarity on a second thread: the
+    result (to_dict, skip reasons and their order included) is that of either serial order,
+    with a sinusoid removed (the law runs on the second thread), without (the law reuses the
+    variance's autocovariance, after it) and on a constant series (every check skipped)."""
+    rng = np.random.default_rng(92)
+    n, rate = 150_000, 10.0
+    t = 1000.0 + np.arange(n) / rate
+    x = ar1(rng, 0.95, n, sd=0.02) + 0.01 * rng.standard_normal(n)
+    if kind == "schuler":
+        x = x + 0.03 * np.sin(2 * np.pi * t / dg.SCHULER_PERIOD_S + 0.5)
+    elif kind == "constant":
+        x = np.full(n, 0.25)
+    segs = [(0, 70_000), (70_200, n)]
+    threaded = [dg.diagnose(x, t, sigma_ref=0.005, segments=segs).to_dict() for _ in range(3)]
+    if kind == "schuler":
+        assert any(c["removed"] for c in threaded[0]["periodic"])
+    pkg = __import__("headcheck.diagnostics", fromlist=["_SecondThread"])
+    for serial in (_Eager, _Late):
+        monkeypatch.setattr(pkg, "_SecondThread", serial)
+        ref = json.dumps(dg.diagnose(x, t, sigma_ref=0.005, segments=segs).to_dict())
+        for d in threaded:
+            assert json.dumps(d) == ref, serial.__name__
+
+
+def test_trend_acf_from_the_pieces_on_jittered_stamps_uses_the_grid_deviation(monkeypatch):
+    """Stamps 0.1 s apart with +-0.1 ms jitter and a real trend: the jitter bound by the steps'
+    spread (k x 0.4 ms) refuses the derived trend autocovariance, the bound by the stamps'
+    distance from an even grid (<= 0.2 ms) admits it, on the shortest prefix (1024 lags) of the
+    pieces' autocovariance; the numbers are those of the direct computation (1e-9)."""
+    import importlib
+
+    stm = importlib.import_module("headcheck.diagnostics.stationarity")
+    rng = np.random.default_rng(93)
+    n = 300_000
+    t = 1000.0 + np.arange(n) * 0.1 + rng.uniform(-1e-4, 1e-4, n)
+    x = ar1(rng, 0.9, n) + 0.5 * rng.standard_normal(n) + 2e-5 * (t - t[0]) + 3.0
+    taken, devs = [], []
+    real, real_dev = stm._shared_ge, stm._grid_deviation
+    monkeypatch.setattr(stm, "_shared_ge", lambda *a: taken.append(real(*a)) or taken[-1])
+    monkeypatch.setattr(stm, "_grid_deviation", lambda *a: devs.append(real_dev(*a)) or devs[-1])
+    fast = dg.stationarity(x, t).to_dict()
+    assert taken and taken[-1] is not None and devs  # derived, after the spread bound refused
+    # each stamp's jitter plus that of the line through the end stamps: at most 2 x 0.1 ms
+    assert 5e-5 < devs[-1] <= 2e-4 + 1e-9
+    assert taken[-1][2].size == 1025  # the shortest prefix
+    assert fast["p_trend"] < 1e-6
+    monkeypatch.setattr(stm, "SHARED_GE_TOL", -1.0)
+    direct = dg.stationarity(x, t).to_dict()
+    assert taken[-1] is None
+    for k in direct:
+        _assert_close(fast[k], direct[k], k)

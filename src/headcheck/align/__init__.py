@@ -50,7 +50,11 @@ pairwise sums rebuilt from blocks (:class:`~headcheck.align._fast.TreeSum`): the
 whole-array numpy code (:func:`_pairs_numpy`), which unsorted stamps and interpolation take.
 Unless the offset must be applied first (``offset="auto"``), the offset estimate runs on a
 worker thread beside the pairing; derived arrays (median periods, gaps, sortedness, the
-reference unwrap or its jumps) are computed once per call and shared by both.
+reference unwrap or its jumps) are computed once per call and shared by both. On large inputs
+the blocked path's two passes run pieces of the slower samples at once, one per core
+(:func:`_cuts`, :mod:`~headcheck.align._par`), as does the offset estimate for its two
+channels and its interpolations when it runs first: each piece writes its own part of the
+outputs and sums, so the bits are those of one thread.
 """
 
 from __future__ import annotations
@@ -64,7 +68,7 @@ from .. import kernels
 from ..errors import InputError
 from ..readers import HeadingLog
 from ..stats import Moments
-from . import gaps, offset, pairing, rate
+from . import _par, gaps, offset, pairing, rate
 from ._fast import PAIR_BLOCK, TreeSum, search_sorted, unwrap_slice, unwrap_take, wrap180_owned
 from ._prep import Prep
 from .correction import apply_correction, read_correction, resolve_table
@@ -218,7 +222,9 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
         applied = float(est)
     else:
         applied = 0.0 if offset == "none" else float(offset)
-        pending = _start(estimate)  # it begins with the tested channel's period ...
+        # (on one thread: the pairing beside it is cut into pieces); it begins with the tested
+        # channel's period ...
+        pending = _start(lambda: _par.alone(estimate))
         prep.period(reference.t)  # ... while this thread takes the reference's
         if kernels.get(tested.t.size + reference.t.size) is None:
             prep.jumps(reference.heading)  # the numpy paths unwrap only where they look
@@ -240,10 +246,11 @@ offset_mod = offset  # the module (align()'s ``offset`` argument shadows the nam
 
 def _start(fn):
     """Run fn() in a worker thread; returns the executor, whose ``.future`` holds the result."""
+    import contextvars
     from concurrent.futures import ThreadPoolExecutor
 
     ex = ThreadPoolExecutor(1, thread_name_prefix="headcheck-offset")
-    ex.future = ex.submit(fn)
+    ex.future = ex.submit(contextvars.copy_context().run, fn)  # the caller's numpy error state
     return ex
 
 
@@ -412,6 +419,11 @@ def _pairs_blocked(G, tr, hr, prep, *, compensate):
     pairs back, computes x, t, the reference heading and rate, the compensation
     (:func:`rate.mismatch_correction`) and feeds the sums of dt and of the noise terms to
     :class:`~._fast.TreeSum` (numpy's pairwise sums of the whole arrays, bit for bit).
+
+    Large inputs are cut into pieces of slower samples (:func:`_cuts`, one per core:
+    :mod:`._par`) where no two pieces compete for a faster sample; each pass runs the pieces
+    at once, each writing its own part of the outputs (at the positions its predecessors'
+    counts give) and of the sums (:meth:`~._fast.TreeSum.add_at`): the same bits as one piece.
     """
     ts, hs, tf, hf = G.ts, G.hs, G.tf, G.hf
     sh_s, sh_f = G.shift_s, G.shift_f
@@ -421,6 +433,7 @@ def _pairs_blocked(G, tr, hr, prep, *, compensate):
     p_r = prep.period(tr)
     big = prep.gaps(tr, max_gap)[2]
     jumps = prep.jumps(hr)
+    gs_f, ge_f = prep.gaps(tf, max_gap, sh_f)[:2]
 
     def u_at(i):  # increasing indices or a slice
         if isinstance(i, slice):
@@ -432,33 +445,50 @@ def _pairs_blocked(G, tr, hr, prep, *, compensate):
     # picks of sorted stamps do not decrease), so pass 2 reads the pairs back from them
     status = np.full(ns, 3, dtype=np.int8)
     used_f = np.zeros(nf, dtype=bool)
-    m = n_comp = 0
-    s_first = s_last = -1
     # sorted stamps: the slower samples outside [lo, hi] are a head [0, i_lo) and a tail [i_hi, ns)
     i_lo = int(search_sorted(ts, np.array([G.lo]), "left", sh_s)[0])
     i_hi = int(search_sorted(ts, np.array([G.hi]), "right", sh_s)[0])
     status[:i_lo] = 1
     status[i_hi:] = 1
-    for a, b, _pick, _dist, win, wpick in pairing.nearest_blocks(ts, tf, G.tol, sh_f, sh_s):
-        if not win.size:
-            continue
-        if int(win[0]) < i_lo or int(win[-1]) >= i_hi:
-            keep = (win >= i_lo) & (win < i_hi)  # winners outside [lo, hi] pair with nothing
-            sel, jf = win[keep], wpick[keep]
-        else:
-            sel, jf = win, wpick
-        if compensate:
-            n_comp += int(np.count_nonzero(rate.central_rate_at(tr, None, jf if sit else sel, max_gap, p_r, big)[1]))
-        if sel.size and int(sel[-1]) - int(sel[0]) == sel.size - 1:
-            status[int(sel[0]):int(sel[-1]) + 1] = 0
-        else:
-            status[sel] = 0
-        used_f[jf] = True
-        if sel.size:
-            s_first = int(sel[0]) if s_first < 0 else s_first
-            s_last = int(sel[-1])
-        m += sel.size
-    pairing.mark_in_gap(status, ts, *prep.gaps(tf, max_gap, sh_f)[:2], shift=sh_s)
+    edges = _cuts(G, ns)
+    ranges = list(zip(edges[:-1], edges[1:]))
+
+    def pass1(A, B):
+        """Pairs of the slower samples A..B-1: (pairs, compensable pairs, first and last
+        slower sample paired, last faster sample used)."""
+        m = n_comp = 0
+        s_first = s_last = f_last = -1
+        for a, b, _pick, _dist, win, wpick in pairing.nearest_blocks(ts[A:B], tf, G.tol, sh_f, sh_s):
+            if not win.size:
+                continue
+            if A:
+                win = win + A
+            if int(win[0]) < i_lo or int(win[-1]) >= i_hi:
+                keep = (win >= i_lo) & (win < i_hi)  # winners outside [lo, hi] pair with nothing
+                sel, jf = win[keep], wpick[keep]
+            else:
+                sel, jf = win, wpick
+            if compensate:
+                ok = rate.central_rate_at(tr, None, jf if sit else sel, max_gap, p_r, big)[1]
+                n_comp += int(np.count_nonzero(ok))
+            if sel.size and int(sel[-1]) - int(sel[0]) == sel.size - 1:
+                status[int(sel[0]):int(sel[-1]) + 1] = 0
+            else:
+                status[sel] = 0
+            used_f[jf] = True
+            if sel.size:
+                s_first = int(sel[0]) if s_first < 0 else s_first
+                s_last, f_last = int(sel[-1]), int(jf[-1])
+            m += sel.size
+        pairing.mark_in_gap(status[A:B], ts[A:B], gs_f, ge_f, shift=sh_s)
+        return m, n_comp, s_first, s_last, f_last
+
+    R1 = _par.run([lambda A=A, B=B: pass1(A, B) for A, B in ranges])
+    m = sum(r[0] for r in R1)
+    n_comp = sum(r[1] for r in R1)
+    firsts = [r[2] for r in R1 if r[2] >= 0]
+    s_first = firsts[0] if firsts else -1
+    s_last = max(r[3] for r in R1)
     comp = bool(compensate and m)
 
     # pass 2: values
@@ -467,70 +497,82 @@ def _pairs_blocked(G, tr, hr, prep, *, compensate):
     contiguous = not sit and m > 0 and s_last - s_first == m - 1
     h_out = None if contiguous else np.empty(m)
     dt_full = None if comp else np.empty(m)  # e = dt everywhere when not compensating
-    nok_pos, nok_dt = [], []
     s_dt, s_noise = TreeSum(m), TreeSum(n_comp)
-    dtmax = 0.0
-    uniform = None
-    c1 = 0
-    f_cur = 0
-    for a in range(0, ns, PAIR_BLOCK):
-        sel = np.flatnonzero(status[a:a + PAIR_BLOCK] == 0)
-        if not sel.size:
-            continue
-        sel += a
-        c0, c1 = c1, c1 + sel.size
-        jf, f_cur = _next_used(used_f, f_cur, sel.size)
-        run = int(sel[-1]) - int(sel[0]) == sel.size - 1  # a range of slower samples: slices
-        ss = slice(int(sel[0]), int(sel[-1]) + 1) if run else sel
-        tp = tp_out[c0:c1]
-        # (np.take into the outputs: mode="clip" only spares numpy's buffered copy; the
-        # indices are in range)
-        if sit:  # t of a pair: the slower (tested) stamp; reference heading: the faster's
-            ts_sel = tp
-            ts_sel[:] = ts[ss]
-            if sh_s != 0.0:
-                ts_sel -= sh_s
-            tf_j = tf[jf]
-            hs_sel = hs[ss]
-            hv = np.take(hf, jf, out=h_out[c0:c1], mode="clip") if h_out is not None else hf[jf]
-        else:  # t of a pair: the faster (tested) stamp; reference heading: the slower's
-            ts_sel = ts[ss]
-            tf_j = np.take(tf, jf, out=tp, mode="clip")
-            if sh_f != 0.0:
-                tf_j -= sh_f
-            hs_sel = hs[ss] if h_out is None else np.take(hs, sel, out=h_out[c0:c1], mode="clip")
-            hv = hf[jf]
-        dt = np.subtract(ts_sel, tf_j)  # slow - fast
-        if not sit:
-            np.negative(dt, out=dt)  # tested (fast) - reference (slow)
-        x = x_out[c0:c1]
-        np.subtract(hs_sel, hv, out=x) if sit else np.subtract(hv, hs_sel, out=x)
-        _wrap_in_place(x)
-        ridx = jf if sit else sel
-        om, ok, sp = rate.central_rate_at(tr, u_at, ridx, max_gap, p_r, big)
-        rr[c0:c1] = om
-        nok = np.flatnonzero(~ok)
-        if nok.size:
-            if uniform is None:
-                uniform = rate.is_uniform(tr)
-            rr[c0 + nok] = rate.gradient_at(u_at, tr, ridx[nok], uniform)
-        if comp:
-            np.subtract(x, rate.mismatch_correction(om, ok, dt), out=x)
+
+    def pass2(A, B, c1, f_cur, c_noise):
+        """Values of the pairs of the slower samples A..B-1, the first of which is pair c1 with
+        faster sample f_cur or later, the c_noise-th compensable one: (max |dt|, positions and
+        dt of the pairs not compensated)."""
+        nok_pos, nok_dt = [], []
+        dtmax = 0.0
+        for a in range(A, B, PAIR_BLOCK):
+            sel = np.flatnonzero(status[a:min(a + PAIR_BLOCK, B)] == 0)
+            if not sel.size:
+                continue
+            sel += a
+            c0, c1 = c1, c1 + sel.size
+            jf, f_cur = _next_used(used_f, f_cur, sel.size)
+            run = int(sel[-1]) - int(sel[0]) == sel.size - 1  # a range of slower samples: slices
+            ss = slice(int(sel[0]), int(sel[-1]) + 1) if run else sel
+            tp = tp_out[c0:c1]
+            # (np.take into the outputs: mode="clip" only spares numpy's buffered copy; the
+            # indices are in range)
+            if sit:  # t of a pair: the slower (tested) stamp; reference heading: the faster's
+                ts_sel = tp
+                ts_sel[:] = ts[ss]
+                if sh_s != 0.0:
+                    ts_sel -= sh_s
+                tf_j = tf[jf]
+                hs_sel = hs[ss]
+                hv = np.take(hf, jf, out=h_out[c0:c1], mode="clip") if h_out is not None else hf[jf]
+            else:  # t of a pair: the faster (tested) stamp; reference heading: the slower's
+                ts_sel = ts[ss]
+                tf_j = np.take(tf, jf, out=tp, mode="clip")
+                if sh_f != 0.0:
+                    tf_j -= sh_f
+                hs_sel = hs[ss] if h_out is None else np.take(hs, sel, out=h_out[c0:c1], mode="clip")
+                hv = hf[jf]
+            dt = np.subtract(ts_sel, tf_j)  # slow - fast
+            if not sit:
+                np.negative(dt, out=dt)  # tested (fast) - reference (slow)
+            x = x_out[c0:c1]
+            np.subtract(hs_sel, hv, out=x) if sit else np.subtract(hv, hs_sel, out=x)
             _wrap_in_place(x)
-            if n_comp:
-                d2 = np.square(dt[ok] if nok.size else dt)  # 2 dt^2 / span^2, as rate.compensate
-                d2 *= 2.0
-                sp2 = np.square(sp[ok] if nok.size else sp, out=sp if not nok.size else None)
-                d2 /= sp2
-                s_noise.add(d2)
+            ridx = jf if sit else sel
+            om, ok, sp = rate.central_rate_at(tr, u_at, ridx, max_gap, p_r, big)
+            rr[c0:c1] = om
+            nok = np.flatnonzero(~ok)
             if nok.size:
-                nok_pos.append(nok + c0)
-                nok_dt.append(dt[nok])
-        else:
-            dt_full[c0:c1] = dt
-        s_dt.add(dt)
-        if dt.size:  # max |dt| (abs is exact): from the extremes, without a temporary
-            dtmax = max(dtmax, abs(float(dt.max())), abs(float(dt.min())))
+                rr[c0 + nok] = rate.gradient_at(u_at, tr, ridx[nok], prep.is_uniform(tr))
+            if comp:
+                np.subtract(x, rate.mismatch_correction(om, ok, dt), out=x)
+                _wrap_in_place(x)
+                if n_comp:
+                    d2 = np.square(dt[ok] if nok.size else dt)  # 2 dt^2 / span^2, as rate.compensate
+                    d2 *= 2.0
+                    sp2 = np.square(sp[ok] if nok.size else sp, out=sp if not nok.size else None)
+                    d2 /= sp2
+                    s_noise.add_at(c_noise, d2)
+                    c_noise += d2.size
+                if nok.size:
+                    nok_pos.append(nok + c0)
+                    nok_dt.append(dt[nok])
+            else:
+                dt_full[c0:c1] = dt
+            s_dt.add_at(c0, dt)
+            if dt.size:  # max |dt| (abs is exact): from the extremes, without a temporary
+                dtmax = max(dtmax, abs(float(dt.max())), abs(float(dt.min())))
+        return dtmax, nok_pos, nok_dt
+
+    jobs, c, nc, f_next = [], 0, 0, 0
+    for (A, B), r in zip(ranges, R1):
+        jobs.append(lambda A=A, B=B, c=c, f=f_next, nc=nc: pass2(A, B, c, f, nc))
+        c, nc = c + r[0], nc + r[1]
+        f_next = r[4] + 1 if r[4] >= 0 else f_next
+    R2 = _par.run(jobs)
+    dtmax = max(r[0] for r in R2)
+    nok_pos = [p for r in R2 for p in r[1]]
+    nok_dt = [d for r in R2 for d in r[2]]
     if contiguous:
         h_out = hs[s_first:s_first + m].view()
         h_out.flags.writeable = False
@@ -573,6 +615,33 @@ def _pairs_blocked(G, tr, hr, prep, *, compensate):
     return dict(n=m, status_s=status, used_f=used_f, x=x_out, tp=tp_out, h_ref=h_out, n_comp=n_comp,
                 noise_factor=(s_noise.result() / n_comp) if n_comp else None, wfactor=None,
                 dt_mean=(s_dt.result() / m) if m else None, dt_max=dtmax if m else None, sync=sync)
+
+
+#: Slower samples after an even split in which :func:`_cuts` looks for a place to cut.
+_CUT_SCAN = 64
+
+
+def _cuts(G, ns):
+    """Edges 0 = e_0 < ... < e_k = ns of the pieces of slower samples that :func:`_pairs_blocked`
+    pairs at once: one piece per core for large inputs (:func:`._par.pieces`). Each edge is the
+    first place at or after an even split where two neighbouring slower samples have different
+    nearest faster samples (:func:`pairing.nearest_blocks`): picks do not decrease, so no
+    faster sample is claimed from two pieces and the claimant rule is decided within each. Where
+    no such place lies within _CUT_SCAN samples, that edge is left out."""
+    k = _par.pieces(ns)
+    edges = [0]
+    for j in range(1, k):
+        h0 = max((j * ns) // k, edges[-1] + 1)
+        w0, w1 = h0 - 1, min(h0 + _CUT_SCAN, ns)
+        if w1 - w0 < 2:
+            break
+        picks = np.concatenate([p for _a, _b, p, *_ in pairing.nearest_blocks(G.ts[w0:w1], G.tf, G.tol, G.shift_f,
+                                                                              G.shift_s)])
+        d = np.flatnonzero(picks[1:] != picks[:-1])
+        if d.size:
+            edges.append(w0 + 1 + int(d[0]))
+    edges.append(ns)
+    return edges
 
 
 def _wrap_in_place(x):

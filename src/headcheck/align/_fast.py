@@ -6,6 +6,9 @@ are in :mod:`headcheck._jit`. Public names for other packages: :func:`headcheck.
 
 from __future__ import annotations
 
+import bisect
+import threading
+
 import numpy as np
 
 from .. import kernels
@@ -248,7 +251,11 @@ class TreeSum:
     numpy sums a contiguous float64 array pairwise: a run of n > 128 elements is split after
     n2 = n // 2 - (n // 2) % 8 elements and the halves' sums are added. Runs that fit in
     ``leaf`` elements are summed here by numpy itself (np.sum of the run is its pairwise sum);
-    their sums are combined over the same tree. Only one leaf is buffered.
+    their sums are combined over the same tree. A leaf fed in several pieces is gathered in a
+    buffer of its own until complete.
+
+    :meth:`add` feeds the next elements; :meth:`add_at` the elements from a given position on,
+    so that threads may feed disjoint ranges in any order (the result is the same).
 
     Examples
     --------
@@ -265,10 +272,12 @@ class TreeSum:
         leaf = max(int(leaf), _PW_BLOCKSIZE)
         self._sizes = []
         self._tree = self._build(self.n, leaf) if self.n else None
-        self._buf = np.empty(max(self._sizes, default=0))
-        self._fill = 0
-        self._leaf = 0
-        self._sums = []
+        self._starts = np.concatenate([[0], np.cumsum(self._sizes, dtype=np.int64)]).tolist()
+        self._sums = [None] * len(self._sizes)
+        self._part = {}  # leaf -> [buffer, elements in it] while fed in pieces
+        self._free = []  # buffers of finished leaves, for reuse
+        self._lock = threading.Lock()
+        self._pos = 0
 
     def _build(self, n, leaf):
         if n <= leaf:
@@ -281,40 +290,63 @@ class TreeSum:
     def add(self, v) -> None:
         """Feed the next elements (in order)."""
         v = np.asarray(v, dtype=float).ravel()
-        i = 0
-        while i < v.size:
-            size = self._sizes[self._leaf]
-            take = min(size - self._fill, v.size - i)
-            if self._fill == 0 and take == size:  # a whole leaf in v: no copy
-                self._sums.append(float(np.sum(v[i:i + take])))
-                self._leaf += 1
+        self.add_at(self._pos, v)
+        self._pos += v.size
+
+    def add_at(self, pos: int, v) -> None:
+        """Feed elements pos .. pos + len(v) - 1 (each element exactly once over all calls)."""
+        v = np.asarray(v, dtype=float).ravel()
+        end = pos + v.size
+        if v.size == 0:
+            return
+        if pos < 0 or end > self.n:
+            raise ValueError(f"TreeSum: elements {pos}..{end - 1} outside 0..{self.n - 1}")
+        leaf = bisect.bisect_right(self._starts, pos) - 1
+        i = pos
+        while i < end:
+            s0, size = self._starts[leaf], self._sizes[leaf]
+            take = min(s0 + size, end) - i
+            piece = v[i - pos:i - pos + take]
+            if take == size:  # a whole leaf in v: no copy
+                self._sums[leaf] = float(np.sum(piece))
             else:
-                self._buf[self._fill:self._fill + take] = v[i:i + take]
-                self._fill += take
-                if self._fill == size:
-                    self._sums.append(float(np.sum(self._buf[:size])))
-                    self._fill = 0
-                    self._leaf += 1
+                with self._lock:
+                    e = self._part.get(leaf)
+                    if e is None:
+                        k = next((q for q, b in enumerate(self._free) if b.size >= size), None)
+                        buf = self._free.pop(k) if k is not None else np.empty(size)
+                        e = self._part[leaf] = [buf, 0]
+                e[0][i - s0:i - s0 + take] = piece
+                with self._lock:
+                    e[1] += take
+                    full = e[1] == size
+                    if full:
+                        del self._part[leaf]
+                if full:
+                    self._sums[leaf] = float(np.sum(e[0][:size]))
+                    with self._lock:
+                        self._free.append(e[0])
             i += take
+            leaf += 1
 
     @classmethod
     def over(cls, n: int, values, leaf: int = 1 << 16) -> float:
         """``np.sum`` of the n elements that ``values(a, b)`` returns piece by piece (elements
         a..b-1), asked for leaf by leaf (no buffering)."""
         s = cls(n, leaf)
-        a = 0
-        for size in s._sizes:
-            s._sums.append(float(np.sum(values(a, a + size))))
-            a += size
-        s._leaf = len(s._sizes)
+        for k, size in enumerate(s._sizes):
+            a = s._starts[k]
+            s._sums[k] = float(np.sum(values(a, a + size)))
         return s.result()
 
     def result(self) -> float:
         """The sum (all n elements must have been fed); 0.0 for n = 0."""
         if self.n == 0:
             return 0.0
-        if len(self._sums) != len(self._sizes):
-            raise ValueError(f"TreeSum: fed {sum(self._sizes[:len(self._sums)]) + self._fill} of {self.n} elements")
+        if any(v is None for v in self._sums):
+            fed = sum(z for z, v in zip(self._sizes, self._sums) if v is not None)
+            fed += sum(e[1] for e in self._part.values())
+            raise ValueError(f"TreeSum: fed {fed} of {self.n} elements")
 
         def ev(node):
             if isinstance(node, int):

@@ -5,11 +5,12 @@ from __future__ import annotations
 import threading
 
 from . import gaps as _gaps
+from . import rate as _rate
 from ._fast import is_sorted, unwrap360, unwrap_jumps
 
 
 class Prep:
-    """Median period, gaps, unwrap (or its jumps) and sortedness of the arrays of one align()
+    """Median period, gaps, unwrap (or its jumps), sortedness and uniform steps of the arrays of one align()
     call, by array identity (and the shift subtracted from the stamps, see
     :func:`headcheck.align.gaps.median_period`).
 
@@ -52,6 +53,9 @@ class Prep:
 
     def jumps(self, h):
         return self._get("jumps", h, lambda: unwrap_jumps(h))
+
+    def is_uniform(self, t):
+        return self._get("uniform", t, lambda: _rate.is_uniform(t))
 
     def is_sorted(self, t):
         return self._get("sorted", t, lambda: is_sorted(t))

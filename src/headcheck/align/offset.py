@@ -11,7 +11,9 @@ batch-means spread of the regression over :data:`OFFSET_BLOCKS` contiguous block
 
 On the numpy path with sorted stamps the channels are interpolated on the grid by
 :func:`interp_unwrapped`: np.interp of the unwrapped headings, bit for bit, unwrapping only the
-two neighbours of each grid point (no unwrapped copy of a channel).
+two neighbours of each grid point (no unwrapped copy of a channel). On large inputs the two
+channels' derived arrays and interpolations and the pieces of each Gauss-Newton
+interpolation run at once (:mod:`headcheck.align._par`; the same values).
 
 Sign convention: ``offset_s`` = tested clock - reference clock, i.e. a tested sample stamped
 t_tested was taken at reference time t_tested - offset_s; applying the offset subtracts it
@@ -27,6 +29,7 @@ import numpy as np
 from .. import kernels
 from ..errors import InputError
 from ..stats.autocorr import fast_len
+from . import _par
 from . import gaps as _gaps
 from ._fast import dot, search_sorted, unwrap360, unwrap_take, wrap180_owned
 from ._prep import Prep
@@ -166,6 +169,27 @@ def interp_unwrapped(q, t, h, jumps, increasing=False):
 #: Queries per piece of :func:`interp_unwrapped`.
 _INTERP_CHUNK = 1 << 15
 
+#: Work of one interpolated query, in elements of :func:`._par.pieces` (a search, two partial
+#: unwraps and a dozen array operations).
+_QUERY_WEIGHT = 4
+
+
+def _interp_pieces(q, fn):
+    """fn(q) for an elementwise fn of the queries q, cut into pieces run at once on large q
+    (:mod:`._par`; the same values)."""
+    k = _par.pieces(q.size * _QUERY_WEIGHT)
+    if k < 2 or q.ndim != 1:
+        return fn(q)
+    out = np.empty(q.size)
+    step = -(-q.size // k)
+    edges = list(range(0, q.size, step)) + [q.size]
+
+    def piece(a, b):
+        out[a:b] = fn(q[a:b])
+
+    _par.run([lambda a=a, b=b: piece(a, b) for a, b in zip(edges[:-1], edges[1:])])
+    return out
+
 
 def _grid(tt, tr, prep):
     """Common grid (start, step, n) over the overlap; ValueError if too short."""
@@ -205,23 +229,39 @@ def estimate_offset_arrays(tt, ht, tr, hr, max_offset_s=DEFAULT_MAX_OFFSET_S, bl
     """:func:`estimate_offset` on arrays (stamps s, headings deg); raises ValueError when the
     data allow no estimate (too short, no heading motion, peak at the edge of the window)."""
     prep = Prep() if prep is None else prep
-    p_t, p_r = prep.period(tt), prep.period(tr)
-    lo, g, n = _grid(tt, tr, prep)
-    grid = lo + g * np.arange(n)
     # the tested channel on the short arc (no unwrapped copy of it: the kernel path), or
     # unwrapped once (numpy)
     circ = kernels.get(ht.size) is not None
+    # large inputs: the two channels' derived arrays and interpolations at once (:mod:`._par`)
+    cut = _par.pieces(tt.size + tr.size) > 1
+
+    def derive(t, h):
+        prep.period(t)
+        if not circ and prep.is_sorted(t):
+            prep.jumps(h)
+
+    if cut:
+        _par.run([lambda: derive(tt, ht), lambda: derive(tr, hr)])
+    p_t, p_r = prep.period(tt), prep.period(tr)
+    lo, g, n = _grid(tt, tr, prep)
+    grid = lo + g * np.arange(n)
+    gap_thr = _gaps.max_gap(max(p_t, p_r))
     # numpy: the unwrapped headings only at the queries' neighbours where the stamps are
     # sorted (same bits as interpolating the unwrapped series), else unwrapped once
     sparse = not circ and prep.is_sorted(tt) and prep.is_sorted(tr)
     if sparse:
         jt = prep.jumps(ht)
 
-        def at_tested(q):  # q: the grid, shifted (increasing)
-            return interp_unwrapped(q, tt, ht, jt, increasing=True)
+        def at_tested(q):  # q: the grid, shifted (increasing); in pieces at once when large
+            return _interp_pieces(q, lambda qq: interp_unwrapped(qq, tt, ht, jt, increasing=True))
 
-        ut = at_tested(grid)
-        ur = interp_unwrapped(grid, tr, hr, prep.jumps(hr), increasing=True)
+        def channel(t, h, j):  # one channel on the grid, and its gaps (needed below)
+            u = interp_unwrapped(grid, t, h, j, increasing=True)
+            prep.gaps(t, gap_thr)
+            return u
+
+        jobs = [lambda: channel(tt, ht, jt), lambda: channel(tr, hr, prep.jumps(hr))]
+        ut, ur = _par.run(jobs) if cut else [f() for f in jobs]
     else:
         ut_full = ht if circ else unwrap360(ht)
 
@@ -235,7 +275,6 @@ def estimate_offset_arrays(tt, ht, tr, hr, max_offset_s=DEFAULT_MAX_OFFSET_S, bl
     rt = np.diff(ut) / g
     rr = np.diff(ur) / g
     # cells inside gaps carry no rate information
-    gap_thr = _gaps.max_gap(max(p_t, p_r))
     mask = np.ones(n - 1, dtype=bool)
     for t in (tt, tr):
         gs, ge, _ = prep.gaps(t, gap_thr)

@@ -158,7 +158,16 @@ def faster_counts(tf, used, lo, hi, gs_slow, ge_slow, shift=0.0) -> tuple:
         if shift != 0.0:
             t = t - shift
         u = used[a:a + PAIR_BLOCK]
-        n_used += int(np.count_nonzero(u))
+        nu = int(np.count_nonzero(u))
+        n_used += nu
+        if t.size:
+            t0, t1 = t.min(), t.max()  # NaN: False below
+            if lo <= t0 and t1 <= hi and not bool(np.any((gs_slow < t1) & (ge_slow > t0))):
+                # the block lies in [lo, hi] and no gap overlaps it: faster_status gives
+                # 3 (unpaired) to every sample not used
+                if t.size > nu:
+                    c[STATUS[3]] = c.get(STATUS[3], 0) + t.size - nu
+                continue
         for name, k in count_status(faster_status(t, u, lo, hi, gs_slow, ge_slow)).items():
             c[name] = c.get(name, 0) + k
     return n_used, {name: c[name] for name in STATUS.values() if c.get(name)}

@@ -130,6 +130,32 @@ def _guarded(name, skipped, fn, fallback):
         return fallback()
 
 
+class _SecondThread:
+    """Jobs for one worker thread; a job it has not started by the time its result is asked
+    for runs in the asking thread instead (the machine has two cores: the caller is the other
+    worker). Exceptions propagate as from a direct call."""
+
+    def __init__(self):
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="headcheck-diagnose")
+        self._calls = {}
+
+    def submit(self, fn, *args):
+        fut = self._pool.submit(fn, *args)
+        self._calls[fut] = (fn, args)
+        return fut
+
+    def result(self, fut):
+        if fut.cancel():  # not started: run it here
+            fn, args = self._calls[fut]
+            return fn(*args)
+        return fut.result()
+
+    def shutdown(self):
+        for fut in self._calls:
+            fut.cancel()
+        self._pool.shutdown(wait=True)
+
+
 def _iid_variance(run: Run) -> VarianceUncertainty:
     """The paper's iid D(D~_x) when the correlation-aware one cannot be computed."""
     mom = run.moments
@@ -249,35 +275,63 @@ def diagnose(x, t, *, sigma_ref=None, reference_law="normal", segments=None,
 
     per = _guarded("periodic", skipped, lambda: periodic_components(run, alpha=alpha), list)
     removed = [c for c in per if c.removed]
-    vu = _guarded("variance", skipped, lambda: variance_uncertainty(run, periodic=removed),
-                  lambda: _iid_variance(run))
-    # The Allan deviation of the residual (a removed sinusoid would dominate adev^2 tau near P/2)
-    # runs on a second thread beside the mean, stationarity and law checks: it only reads the
-    # residual array (made here first, in this thread), and numpy releases the GIL in its passes.
+    # Two threads (numpy releases the GIL in its passes and transforms): this one runs the
+    # fits, the variance and the mean; a second one the error law, the Allan deviation of the
+    # residual (a removed sinusoid would dominate adev^2 tau near P/2) and the stationarity
+    # tests, in that order, and a job it has not started when this thread is done runs here
+    # (_SecondThread). What the jobs share with this thread is made before they are submitted
+    # -- the time steps (run.dt above), the pooled moments, the fits and the trend residual --
+    # so that no two threads compute the same item; their autocovariances use lag rules of
+    # their own (Run.lazy_acov's hints are per rule). The law reuses the variance's
+    # autocovariance when no sinusoid is removed (both are then of x itself): it then runs
+    # here, after the variance. So the numbers never depend on the threads' timing (tests
+    # compare with the serial order).
     periods = tuple(c.period_s for c in removed)
-    _guarded("allan", {}, lambda: run.residual1(periods), lambda: None)  # a failure is allan's, below
-    allan_skipped: dict[str, str] = {}
-    pool = ThreadPoolExecutor(1)
-    allan_job = pool.submit(_guarded, "allan", allan_skipped,
-                            lambda: allan(run.residual1(periods), rate, segments=segments), lambda: None)
-    pool.shutdown(wait=False)
-    mu = _guarded("mean", skipped, lambda: mean_uncertainty(run, periodic=removed),
-                  lambda: _iid_mean(run))
-    st = _guarded("stationarity", skipped,
-                  lambda: stationarity(run, alpha=alpha, remove=removed),
-                  lambda: Stationarity.skip(skipped["stationarity"], alpha=alpha,
-                                            n_segments=N_SEGMENTS))
-    if st.skipped:
-        skipped.setdefault("stationarity", st.reason)
-    law = None
-    if sigma_ref is not None:
-        law = _guarded("law", skipped,
+    jobs = _SecondThread()
+    law_skipped: dict[str, str] = {}
+
+    def law_check():
+        if sigma_ref is None:
+            return None
+        got = _guarded("law", law_skipped,
                        lambda: error_law(run, sigma_ref=float(sigma_ref),
                                          reference_law=reference_law, alpha=alpha),
                        lambda: None)
-        if law is not None and law.skipped:
-            skipped.setdefault("law", law.reason)
-    al = allan_job.result()
+        if got is not None and got.skipped:
+            law_skipped.setdefault("law", got.reason)
+        return got
+
+    try:
+        law_job = None
+        if periods and sigma_ref is not None:
+            _guarded("law", {}, lambda: run.moments, lambda: None)  # a failure is the law's
+            law_job = jobs.submit(law_check)
+        _guarded("allan", {}, lambda: run.residual1(periods), lambda: None)  # a failure is allan's
+        allan_skipped: dict[str, str] = {}
+        allan_job = jobs.submit(_guarded, "allan", allan_skipped,
+                                lambda: allan(run.residual1(periods), rate, segments=segments),
+                                lambda: None)
+        st_skipped: dict[str, str] = {}
+        st_job = jobs.submit(_guarded, "stationarity", st_skipped,
+                             lambda: stationarity(run, alpha=alpha, remove=removed),
+                             lambda: Stationarity.skip(st_skipped["stationarity"], alpha=alpha,
+                                                       n_segments=N_SEGMENTS))
+        vu = _guarded("variance", skipped, lambda: variance_uncertainty(run, periodic=removed),
+                      lambda: _iid_variance(run))
+        mu = _guarded("mean", skipped, lambda: mean_uncertainty(run, periodic=removed),
+                      lambda: _iid_mean(run))
+        law = law_check() if law_job is None else None
+        st = jobs.result(st_job)  # the last submitted first: the one least likely started
+        al = jobs.result(allan_job)
+        if law_job is not None:
+            law = jobs.result(law_job)
+    finally:
+        jobs.shutdown()
+    # the skip reasons in the serial order of the checks
+    skipped.update(st_skipped)
+    if st.skipped:
+        skipped.setdefault("stationarity", st.reason)
+    skipped.update(law_skipped)
     skipped.update(allan_skipped)
     if al is not None and al.skipped:
         skipped.setdefault("allan", al.reason)

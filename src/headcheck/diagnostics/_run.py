@@ -7,6 +7,7 @@ check called alone builds its own (same numbers).
 
 from __future__ import annotations
 
+import math
 from dataclasses import fields
 
 import numpy as np
@@ -14,7 +15,8 @@ import numpy as np
 from ..errors import HeadcheckError
 from ..jsonout import clean as _clean
 from ..stats import Moments
-from ..stats.autocorr import autocovariance
+from ..stats.autocorr import COARSE_BLOCKS, autocovariance
+from ..stats.steps import median_step
 
 #: The autocovariances are computed up to lag max(MIN_MAX_LAG, n / MAX_LAG_DIVISOR) (lazily,
 #: see stats.autocorr): a quarter of the run, as in the usual lag-window practice, but at least
@@ -197,8 +199,21 @@ def fit_sines_both(x, t, periods):
 
 
 def _dt(t, segs) -> tuple[float, float]:
-    """(median positive step of t within the segments, largest - smallest step there), from
-    one diff array (sorted in place)."""
+    """(median positive step of t within the segments, largest - smallest step there).
+
+    One continuous segment whose steps are all positive (the usual run): the smallest and
+    largest step in cache-sized blocks, then stats.steps.median_step, THE median step (exactly
+    np.median of the steps, without their sorted copy). Else from one diff array (sorted in
+    place)."""
+    if len(segs) == 1:
+        a, b = segs[0]
+        lo, hi = math.inf, -math.inf
+        buf = np.empty(min(CHUNK, b - a - 1))
+        for c0, c1 in chunks([(a, b - 1)]):
+            st = np.subtract(t[c0 + 1 : c1 + 1], t[c0:c1], out=buf[: c1 - c0])
+            lo, hi = min(lo, float(st.min())), max(hi, float(st.max()))
+        if lo > 0:  # (False for NaN stamps too)
+            return median_step(t[a:b]), hi - lo
     d = np.concatenate([np.diff(t[a:b]) for a, b in segs]) if len(segs) > 1 else \
         np.diff(t[segs[0][0] : segs[0][1]])
     spread = float(d.max() - d.min())
@@ -232,7 +247,7 @@ class Run:
         self.x = x = as_x(x)
         self.n = n = x.size
         self._t_in = t
-        self._c: dict = {}
+        self._c: dict = {"lag_hints": {}}  # lazy_acov's lag hints, per rule
         if need_t:  # validate t before the segments (the public functions' order of checks)
             if t is None:
                 raise HeadcheckError("this check needs time stamps t (or a scalar dt)")
@@ -344,23 +359,28 @@ class Run:
         return self.cached(("res1", tuple(periods)), make)
 
     def lazy_acov(self, d, need, segs=None, maxlag=None, start_lag=0, coarse_beyond=None,
-                  shift=None):
+                  shift=None, coarse_blocks=COARSE_BLOCKS, coarse_tol=None):
         """Pooled autocovariance of the centred d up to maxlag (default max_lag(nn)), as far as
         `need` says (stats.autocorr.autocovariance, also for ``start_lag``, ``coarse_beyond``
-        and ``shift``: d - shift is the centred series). The lag range the previous series of
-        this run needed is tried first: the series of one run have similar correlation times
-        (this changes only which tries are made, never the statistics)."""
+        and ``shift``: d - shift is the centred series). The lag range an earlier series of
+        this run needed under the same rule object is tried first (this changes only which
+        tries are made, never the statistics). The hint is kept per rule: a Geyer-only rule
+        (a few hundred lags) must not start from a Sokal window's 10^5 lags, and checks that
+        run on different threads use different rule objects, so that neither reads the other's
+        hint and the numbers do not depend on the threads' timing."""
+        hints = self._c["lag_hints"]
         g = autocovariance(d, self.maxlag if maxlag is None else maxlag,
                            self.segs if segs is None else segs, demean=False, need=need,
-                           start_lag=max(start_lag, self._c.get("lag_hint", 0)),
-                           coarse_beyond=coarse_beyond, shift=shift)
+                           start_lag=max(start_lag, hints.get(need, 0)),
+                           coarse_beyond=coarse_beyond, shift=shift,
+                           coarse_blocks=coarse_blocks, coarse_tol=coarse_tol)
         exact = g.size - 1 if coarse_beyond is None else min(g.size - 1, coarse_beyond)
-        self._c["lag_hint"] = max(self._c.get("lag_hint", 0), exact)
+        hints[need] = max(hints.get(need, 0), exact)
         return g
 
-    def acov(self, key, d, need, segs=None):
-        """lazy_acov(d, need, segs), cached by key."""
-        return self.cached(("acov", key), lambda: self.lazy_acov(d, need, segs))
+    def acov(self, key, d, need, segs=None, **kw):
+        """lazy_acov(d, need, segs, **kw), cached by key."""
+        return self.cached(("acov", key), lambda: self.lazy_acov(d, need, segs, **kw))
 
     def acov_if_cached(self, key):
         """The autocovariance acov(key, ...) computed earlier, or None."""

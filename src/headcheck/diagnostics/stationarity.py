@@ -13,13 +13,21 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..stats.autocorr import fast_len, geyer_need, initial_sequence, sokal_window
+from ..stats.autocorr import (LAZY_LAGS, combine_needs, fast_len, geyer_need, initial_sequence,
+                              sokal_need, sokal_window)
 from ._dist import chi2_sf, norm_sf
 from ._run import Run, asdict, chunks, max_lag, periods_of
 from ._unitroot import adf_level, kpss_level
-from .variance import RESIDUAL_NEED
+from .variance import RESIDUAL_COARSE, RESIDUAL_EXACT_LAGS
 
 __all__ = ["Stationarity", "stationarity", "N_SEGMENTS", "MAX_UNIT_ROOT_BLOCKS"]
+
+#: The pieces' autocovariance serves tau_x (Geyer) and tau_var (Sokal on rho^2): the variance's
+#: rule, as its own object so that its lag hint (Run.lazy_acov) is the pieces' own -- diagnose
+#: runs this check on a second thread beside the variance. Exact up to RESIDUAL_EXACT_LAGS, the
+#: longer lags (only Sokal's sum of rho^2 for tau_var uses them when Geyer closes early) from
+#: checked block means, as the variance's (variance.RESIDUAL_COARSE).
+PIECES_NEED = combine_needs(sokal_need, geyer_need)
 
 #: Pieces the run is cut into for the homogeneity of means and variances.
 N_SEGMENTS = 8
@@ -136,7 +144,7 @@ def stationarity(x, t=None, *, segments=None, n_segments=N_SEGMENTS, alpha=0.01,
     means, counts, varis, d, mu2, mu4 = _piece_moments(r, run.n, pieces, J)
     psegs = [(a, b) for _, a, b in pieces]
     nn = int(sum(b - a for a, b in psegs))
-    g = run.lazy_acov(d, RESIDUAL_NEED, psegs, max_lag(nn))
+    g = run.lazy_acov(d, PIECES_NEED, psegs, max_lag(nn), **RESIDUAL_COARSE)
     if not g[0] > 0:
         return _constant_pieces(means, counts, alpha, J)
     rho = g / g[0]
@@ -333,11 +341,24 @@ def _shared_ge(run: Run, r, nn, d, g, pieces, means, mu2):
     cross-correlation per cut). Exact to rounding otherwise; the same autocovariance as the
     direct computation on the series e (tests compare both). Needs pieces that tile the
     segments and are longer than K; Geyer's rule must close within K lags.
+
+    Geyer's rule on e usually closes far inside g's lags (g's range is set by Sokal's window on
+    the pieces, 10^5 lags on a slowly oscillating residual; Geyer needs ~10^2): the derivation
+    is tried on the prefixes g[:K + 1], K in LAZY_LAGS, then on all of g's exact lags (up to
+    RESIDUAL_EXACT_LAGS: the pieces' longer lags may come from block means), and the first K
+    where the rule closes is kept -- the lags 0..K are the same numbers whichever prefix gives them,
+    and the jitter bound, proportional to K, is smallest there.
     """
     segs, t = run.segs, run.t
-    K = g.size - 1
+    Kfull = g.size - 1
+    if Kfull > RESIDUAL_EXACT_LAGS:  # the lags beyond may come from block means: not these
+        Kfull = RESIDUAL_EXACT_LAGS
     plen = [b - a for _, a, b in pieces]
-    if nn != run.nn or K < 1 or min(plen) <= K + 1 or not g[0] > 0:
+    if nn != run.nn or Kfull < 1 or not g[0] > 0:
+        return None
+    Ks = [k for k in LAZY_LAGS if k < Kfull] + [Kfull]
+    Ks = [k for k in Ks if min(plen) > k + 1]
+    if not Ks:
         return None
     spread = run.step_spread
     tmean = sum(float(t[a:b].sum()) for a, b in segs) / nn
@@ -357,10 +378,55 @@ def _shared_ge(run: Run, r, nn, d, g, pieces, means, mu2):
     if not sxx > 0:
         return None
     slope = float(np.sum(Sdt + mu * St)) / sxx  # sum tc (r - mean r) = sum tc (d + mu_p)
+    absf = float(np.sum(L * np.abs(mu) + abs(slope) * np.sqrt(L * Stt)))
+    # the cut pairs: i in a piece, i + k in the next one of the same segment
+    seg_of = {a: next(s for s in range(len(segs)) if segs[s][0] <= a < segs[s][1])
+              for _, a, _ in pieces}
+    cuts = [(b0, a1) for (_, a0, b0), (_, a1, _) in zip(pieces, pieces[1:])
+            if a1 == b0 and seg_of[a0] == seg_of[a1]]
+    dev = None
+    for K in Ks:
+        ge = _shared_ge_lags(g[: K + 1] * nn, K, r, t, d, pieces, mu, L, St, Stt, Sdt, Sd,
+                             slope, tmean, rmean, cuts)
+        if ge is None:
+            return None
+        # what the jitter leaves out: |slope| max|delta| (sum |d| + sum |f|), sum |d| <=
+        # sqrt(n sum d^2), delta = t_{i+k} - t_i - k h: |delta| <= k spread, and <= 2 dev,
+        # dev the stamps' largest distance from the line through each piece's end stamps
+        # (a grid with jitter: the jitter does not add up over k). Grows with K (or stays): a
+        # larger K cannot pass where this one fails.
+        scale = abs(slope) * (math.sqrt(nn * nn * mu2) + absf)
+        if scale * K * spread > SHARED_GE_TOL * ge[0]:
+            if dev is None:
+                dev = _grid_deviation(t, pieces)
+            if scale * min(K * spread, 2.0 * dev) > SHARED_GE_TOL * ge[0]:
+                return None
+        ge = ge / nn
+        if not geyer_need(ge / ge[0]):
+            return slope, sxx, ge
+    return None
+
+
+def _grid_deviation(t, pieces) -> float:
+    """Largest |t_i - (t_a + (i - a) h)| over the pieces [a, b), h = (t_{b-1} - t_a) / (b - a - 1):
+    how far the stamps stray from an even grid (one pass in cache-sized chunks)."""
+    dev = 0.0
+    for _, a, b in pieces:
+        h = (t[b - 1] - t[a]) / (b - a - 1)
+        for c0, c1 in chunks([(a, b)]):
+            line = np.arange(c0 - a, c1 - a, dtype=float)
+            line *= h
+            line += t[a]
+            np.subtract(t[c0:c1], line, out=line)
+            dev = max(dev, float(np.max(np.abs(line, out=line))))
+    return dev
+
+
+def _shared_ge_lags(G, K, r, t, d, pieces, mu, L, St, Stt, Sdt, Sd, slope, tmean, rmean, cuts):
+    """n gamma_e(0..K) from n gamma_d(0..K) = G (see :func:`_shared_ge`), or None when it is
+    not positive at lag 0."""
     ks = np.arange(K + 1, dtype=float)
-    G = g * nn
     corr = np.zeros(K + 1)
-    absf = 0.0
     for q, (j, a, b) in enumerate(pieces):
         h = (t[b - 1] - t[a]) / (b - a - 1)
         f_head = mu[q] - slope * (t[a : a + K] - tmean)  # first K samples of the piece
@@ -374,13 +440,7 @@ def _shared_ge(run: Run, r, nn, d, g, pieces, means, mu2):
         Hf, Hff = _head_sums(Sf, f_tail), _head_sums(Sff, f_tail * f_tail)
         corr += (Hdf - slope * h * ks * Hd) + (Tdf + slope * h * ks * Td) \
             + (Hff - slope * h * ks * Hf)
-        absf += L[q] * abs(mu[q]) + abs(slope) * float(np.sqrt(L[q] * Stt[q]))
-    # the cut pairs: i in a piece, i + k in the next one of the same segment
-    seg_of = {a: next(s for s in range(len(segs)) if segs[s][0] <= a < segs[s][1])
-              for _, a, _ in pieces}
-    for (_, a0, b0), (_, a1, b1) in zip(pieces, pieces[1:]):
-        if a1 != b0 or seg_of[a0] != seg_of[a1]:
-            continue
+    for b0, a1 in cuts:
         lw = (r[b0 - K : b0] - rmean) - slope * (t[b0 - K : b0] - tmean)
         rw = (r[a1 : a1 + K] - rmean) - slope * (t[a1 : a1 + K] - tmean)
         m = fast_len(2 * K + 1)
@@ -388,16 +448,7 @@ def _shared_ge(run: Run, r, nn, d, g, pieces, means, mu2):
         # E(k) = sum_q lw[q] rw[q + k - K], k = 1..K: shift s = k - K <= 0 sits at cc[m + s]
         corr[1:] += np.r_[cc[m - K + 1 :], cc[0]]
     Ge = G + corr
-    if not Ge[0] > 0:
-        return None
-    # what the jitter leaves out: |slope| k spread (sum |d| + sum |f|), sum |d| <= sqrt(n sum d^2)
-    bound = abs(slope) * K * spread * (math.sqrt(nn * nn * mu2) + absf)
-    if bound > SHARED_GE_TOL * Ge[0]:
-        return None
-    ge = Ge / nn
-    if geyer_need(ge / ge[0]):
-        return None
-    return slope, sxx, ge
+    return Ge if Ge[0] > 0 else None
 
 
 def _unit_root_tests(r, segs, Lb):

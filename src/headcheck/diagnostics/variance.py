@@ -16,7 +16,8 @@ import numpy as np
 
 from ..errors import HeadcheckError
 from ..jsonout import clean as _clean
-from ..stats.autocorr import combine_needs, geyer_need, initial_sequence, sokal_need, variance_time
+from ..stats.autocorr import (COARSE_FINE_BLOCKS, COARSE_TOL, LAZY_LAGS, combine_needs, geyer_need,
+                              initial_sequence, sokal_need, variance_time)
 from ._run import Run, asdict, periods_of
 
 __all__ = ["VarianceUncertainty", "MeanUncertainty", "variance_uncertainty", "mean_uncertainty",
@@ -25,6 +26,20 @@ __all__ = ["VarianceUncertainty", "MeanUncertainty", "variance_uncertainty", "me
 #: The residual's autocovariance serves the variance (Sokal on rho^2) and the mean (Geyer):
 #: it is computed as far as both rules need.
 RESIDUAL_NEED = combine_needs(sokal_need, geyer_need)
+#: ... exactly up to this lag; when the rules need more (a correlation that does not die out:
+#: on the 12 h bench pair without clock-offset compensation Sokal's window never closes within
+#: the 518 400 lags), the longer lags come from block means, checked on the exact lags
+#: (stats.autocorr ``coarse_tol``: their sum of rho^2 within COARSE_TOL = 5 % of its own sd,
+#: else all lags exact). tau_var sums rho^2 over those lags and its sd is ~ tau_var
+#: sqrt(2 (2M + 1) / n) (100 % at M = n/4), so the block means move it by a small fraction of its
+#: own uncertainty (on the bench pair -0.42 %, i.e. 0.004 sd). Geyer's sequence (the mean) closes
+#: within the exact lags there (109 lags); where it does not, it sums rho over the block-mean lags,
+#: a linear sum they keep. One short transform instead of one of the full length (0.15 s on
+#: 2 M samples). Tests compare with the exact path on seeded series (tau_var, window, the mean's
+#: sd, the stationarity tests).
+RESIDUAL_EXACT_LAGS = LAZY_LAGS[1]
+RESIDUAL_COARSE = dict(coarse_beyond=RESIDUAL_EXACT_LAGS, coarse_blocks=COARSE_FINE_BLOCKS,
+                       coarse_tol=COARSE_TOL)
 
 #: Overlapping batch means: batches of OBM_WINDOWS x Sokal's window (at least sqrt(n)), so
 #: that batch means of (x - mean)^2 are nearly independent; at most half the shortest segment.
@@ -212,7 +227,7 @@ def variance_uncertainty(x, *, segments=None, method="auto", t=None, periodic=No
         raise HeadcheckError("variance_uncertainty: periodic components need time stamps t")
     mr, d = run.residual0(periods)
     # the residual's acf is shared with mean_uncertainty (Geyer), hence both rules
-    g = run.acov(("res0", periods), d, RESIDUAL_NEED)
+    g = run.acov(("res0", periods), d, RESIDUAL_NEED, **RESIDUAL_COARSE)
     tau, M, conv = _acf_tau_var(g, nn)
     kfac = (mr.mu4 - mr.mu2**2) / nn  # (15) of the residual
     var_r = kfac * tau
@@ -280,7 +295,7 @@ def mean_uncertainty(x, *, segments=None, t=None, periodic=None) -> MeanUncertai
             wT = 2.0 * np.pi / p * T
             extra += A2 * (1.0 - math.cos(wT)) / (wT * wT)
     _, d = run.residual0(periods)
-    g = run.acov(("res0", periods), d, RESIDUAL_NEED)
+    g = run.acov(("res0", periods), d, RESIDUAL_NEED, **RESIDUAL_COARSE)
     if g[0] <= 0:
         return MeanUncertainty(int(nn), 0.0, float(nn), 1.0, float(extra))
     tau_x = initial_sequence(g / g[0]).tau

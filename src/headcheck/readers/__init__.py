@@ -9,6 +9,7 @@ line (another NMEA sentence type, or a blank line), so that::
 Layout: :mod:`._bytes` (byte-level parsing), :mod:`._tally` (the accounting: :class:`Reason`,
 :class:`Tally`), :mod:`.nmea` and :mod:`.nmea_fixed` (NMEA 0183), :mod:`.table` (CSV/TSV),
 :mod:`.parquet`, :mod:`.difference` (ready difference series), :mod:`.chunks` (chunked reading),
+:mod:`._pool` (the worker threads that parse the pieces of large NMEA files),
 :mod:`.nav_table` (navigation columns of a table), :mod:`._source` (opening: regular files,
 compression, encodings, binary refusal);
 this module dispatches (:func:`read_heading`, :func:`read_many`).
@@ -81,9 +82,10 @@ def read_many(items) -> list:
     The same file with the same options (tested and reference, or two runs) is read once and
     its log returned for each item; the same table with different ``heading_column`` values
     (several channels of one logger export) is also read once. The reads run on two threads
-    (the parsers release the GIL), which on a two-core laptop hides most of the smaller
-    file's time behind the larger one's. If a read fails, the error of the first failing item
-    (in list order) is raised after all have finished.
+    (the parsers release the GIL); an NMEA file's pieces are parsed on the readers' shared
+    pool (:mod:`._pool`), so two files of unequal size share the cores piece by piece instead
+    of one file per core. If a read fails, the error of the first failing item (in list
+    order) is raised after all have finished.
     """
     items = [(p, dict(kw or {})) for p, kw in items]
     # group identical files whose options differ only in the heading column

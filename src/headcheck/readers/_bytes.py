@@ -279,15 +279,16 @@ def _digits_value(M, cols):
     return val
 
 
-def _rows_match(M, tmpl, lim, scratch=None):
-    """Rows of M where ``byte ^ tmpl < lim`` in every column (1: literal, 10: digit, 255: any).
+def _rows_match(M, tmpl, lim, scratch=None, block_bytes=1 << 20):
+    """Rows of M where ``byte ^ tmpl < lim`` in every column (1: literal, 10: digit, 255: any),
+    compared ``block_bytes`` at a time.
 
     ``scratch`` (a dict) keeps the tiled template and work buffers between calls."""
     n, P = M.shape
     ok = np.ones(n, dtype=bool)
     if M.flags.c_contiguous:
         flat = M.reshape(-1)
-        R = max(1, (1 << 20) // P)
+        R = max(1, block_bytes // P)
         m = min(R, n)
         sc = scratch if scratch is not None else {}
         if sc.get("m", 0) < m:
@@ -299,9 +300,8 @@ def _rows_match(M, tmpl, lim, scratch=None):
             k = seg.size
             np.bitwise_xor(seg, tf[:k], out=Y[:k])
             np.greater_equal(Y[:k], lf[:k], out=B[:k])
-            badpos = np.flatnonzero(B[:k])
-            if badpos.size:
-                ok[r0 + badpos // P] = False
+            if B[:k].any():
+                ok[r0 + np.flatnonzero(B[:k]) // P] = False
     else:
         for c in range(P):
             if lim[c] == 255:
@@ -324,21 +324,36 @@ def _compact_lines(buf, s, e):
     return out, ns, ns + L
 
 
-def _iter_file_chunks(path: "str | Source", chunk_bytes=CHUNK_BYTES, counted: list | None = None) -> Iterator[tuple[np.ndarray, int]]:
+def _last_newline(a: np.ndarray, end: int) -> int:
+    """Index of the last newline in ``a[:end]``, or -1."""
+    pos = end
+    while pos > 0:
+        lo = max(0, pos - (1 << 16))
+        nl = np.flatnonzero(a[lo:pos] == 10)
+        if nl.size:
+            return lo + int(nl[-1])
+        pos = lo
+    return -1
+
+
+def _iter_file_chunks(path: "str | Source", chunk_bytes=CHUNK_BYTES, counted: list | None = None,
+                      count_lines: bool = True) -> Iterator[tuple[np.ndarray, int]]:
     """Yield (uint8 array of complete lines, number of lines before it) of the UTF-8 text of a
     log (decompressed and decoded, see :class:`~headcheck.readers._source.Source`).
 
     With ``counted`` (a list), the consumer appends the number of newlines of each chunk it
-    processed before asking for the next one, which saves a pass over the bytes."""
+    processed before asking for the next one, which saves a pass over the bytes; with
+    ``count_lines=False`` the lines are not counted (the number yielded is 0)."""
     lines_before = 0
     src = path if isinstance(path, Source) else open_source(path)
     total_read = 0
     with src.open() as f:
         carry = b""
         while True:
-            # read behind the carried partial line in one buffer (no second copy of the block)
-            data = bytearray(len(carry) + chunk_bytes)
-            data[:len(carry)] = carry
+            # read behind the carried partial line in one buffer (no second copy of the block;
+            # np.empty, not bytearray: its zero fill cost as much as the read)
+            data = np.empty(len(carry) + chunk_bytes, dtype=np.uint8)
+            data[:len(carry)] = np.frombuffer(carry, dtype=np.uint8)
             got = f.readinto(memoryview(data)[len(carry):])
             total_read += got
             if not got:
@@ -349,17 +364,17 @@ def _iter_file_chunks(path: "str | Source", chunk_bytes=CHUNK_BYTES, counted: li
                     yield np.frombuffer(carry, dtype=np.uint8), lines_before
                 return
             total = len(carry) + got
-            k = data.rfind(b"\n", 0, total)
+            k = _last_newline(data, total)
             if k < 0:
-                carry = bytes(data[:total])
+                carry = data[:total].tobytes()
                 continue
-            arr = np.frombuffer(data, dtype=np.uint8, count=k + 1)
+            arr = data[:k + 1]
             yield arr, lines_before
             if counted:
                 lines_before += counted.pop()
-            else:
+            elif count_lines:
                 lines_before += int(np.count_nonzero(arr == 10))
-            carry = bytes(data[k + 1:total])
+            carry = data[k + 1:total].tobytes()
             del arr, data
 
 

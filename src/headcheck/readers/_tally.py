@@ -68,7 +68,9 @@ def _clean_counts(d: dict) -> dict:
 
 
 class Tally:
-    """Per-reason counts and first offending line numbers."""
+    """Per-reason counts and first offending line numbers (the :data:`FIRST_BAD` smallest per
+    reason): its state depends only on the lines added, not on the order of :meth:`add` and
+    :meth:`merge` calls, so a file's pieces can be tallied apart and merged."""
 
     def __init__(self):
         self.counts: dict[str, int] = {}
@@ -81,9 +83,15 @@ class Tally:
         reason = str(reason)
         self.counts[reason] = self.counts.get(reason, 0) + k
         lst = self.first.setdefault(reason, [])
-        if len(lst) < FIRST_BAD:
-            lst.extend(int(v) for v in np.sort(line_numbers)[: FIRST_BAD - len(lst)])
+        ln = np.asarray(line_numbers)
+        if len(lst) < FIRST_BAD or int(ln.min()) < lst[-1]:
+            # the FIRST_BAD smallest line numbers whatever the order of the calls, so that tallies
+            # of pieces merge into the tally of the whole (merge keeps the smallest too)
+            if ln.size > FIRST_BAD:
+                ln = np.partition(ln, FIRST_BAD - 1)[:FIRST_BAD]
+            lst.extend(int(v) for v in ln)
             lst.sort()
+            del lst[FIRST_BAD:]
 
     def add_codes(self, codes: np.ndarray, line_numbers):
         """Count every line by its :class:`Code` (``codes[i]`` for line ``line_numbers[i]``)."""
@@ -99,6 +107,13 @@ class Tally:
             lst.extend(other.first.get(r, []))
             lst.sort()
             del lst[FIRST_BAD:]
+
+    def shifted(self, offset: int) -> "Tally":
+        """A copy with every line number plus ``offset`` (a piece tallied from line 0)."""
+        out = Tally()
+        out.counts = dict(self.counts)
+        out.first = {r: [v + offset for v in lst] for r, lst in self.first.items()}
+        return out
 
     def result(self):
         c = _clean_counts(self.counts)

@@ -33,7 +33,7 @@ from ..errors import InputError
 from ._bytes import (CHUNK_BYTES, _HEX, _col, _compact_lines, _iter_file_chunks, _pop_concat, _rate_times,
                      _strip, _to_seconds, _wrap360, parse_decimal)
 from ._log import HeadingLog
-from ._tally import Code, Reason, Tally, invalid_mode, _clean_counts, _ln_concat, _repair_order
+from ._tally import Code, LineRange, Reason, Tally, invalid_mode, _clean_counts, _ln_concat, _repair_order
 from .navigation import NavParts, build_navigation, nav_type, parse_navigation, sentence_clock
 from .nmea_fixed import HEADING_TYPES, KeyAcc, key_kind, nmea_fast
 from .stamps import StampForm, detect_stamp_form, split_prefix, stamp_bounds
@@ -168,23 +168,148 @@ def nmea_chunk(buf: np.ndarray, line0: int, allow_missing_checksum: bool, accs: 
     if buf.size > 2 * _PIECE_BYTES:
         # pieces at line ends, in order: per-line results, merged in line order, are the same
         total = 0
-        pos = 0
-        while pos < buf.size:
-            end = buf.size
-            probe = pos + _PIECE_BYTES
-            while probe < buf.size:
-                nl = np.flatnonzero(buf[probe:probe + (1 << 16)] == 10)
-                if nl.size:
-                    end = probe + int(nl[0]) + 1
-                    break
-                probe += 1 << 16
-            if buf.size - end < _PIECE_BYTES // 2:
-                end = buf.size  # no small last piece
-            total += _nmea_piece(buf[pos:end], line0 + total, allow_missing_checksum, accs, bad, skipped,
+        for a, b in _piece_bounds(buf):
+            total += _nmea_piece(buf[a:b], line0 + total, allow_missing_checksum, accs, bad, skipped,
                                  only_key, pre_ln, ctx)
-            pos = end
         return total
     return _nmea_piece(buf, line0, allow_missing_checksum, accs, bad, skipped, only_key, pre_ln, ctx)
+
+
+def _piece_bounds(buf) -> list:
+    """``(start, end)`` of the pieces of a chunk: about :data:`_PIECE_BYTES` each, cut after a
+    newline, no last piece under half that size (one piece when the chunk is at most twice it)."""
+    if buf.size <= 2 * _PIECE_BYTES:
+        return [(0, buf.size)] if buf.size else []
+    out = []
+    pos = 0
+    while pos < buf.size:
+        end = buf.size
+        probe = pos + _PIECE_BYTES
+        while probe < buf.size:
+            nl = np.flatnonzero(buf[probe:probe + (1 << 16)] == 10)
+            if nl.size:
+                end = probe + int(nl[0]) + 1
+                break
+            probe += 1 << 16
+        if buf.size - end < _PIECE_BYTES // 2:
+            end = buf.size  # no small last piece
+        out.append((pos, end))
+        pos = end
+    return out
+
+
+#: Pieces of one file parsed ahead on the pool (per worker thread), waiting to be merged.
+_AHEAD_PER_WORKER = 2
+
+
+def _scan_file(path, chunk_bytes, allow_missing_checksum, accs, bad, skipped, pre_ln, ctx: NmeaScan,
+               only_key=None) -> int:
+    """:func:`nmea_chunk` over every chunk of the file; returns the number of lines.
+
+    Once a piece has fixed the stamp form (and no line so far lacks its own stamp), the next
+    pieces are parsed ahead on the readers' pool (:mod:`._pool`), each from line 0 into its own
+    accumulators and a copy of the scan state (:func:`_fork_piece`), and merged here in line
+    order with their line numbers shifted (:func:`_merge_fork`). A piece parsed apart gives
+    what the sequential scan gives when it depends on nothing carried between pieces: the form
+    (fixed once found) and the record stamp carried to lines without a stamp of their own, so
+    a piece holding such a line (or whose parse failed) is parsed again here, in order, with
+    the real state (and the rest of the file sequentially). Navigation reads stay sequential.
+    """
+    from collections import deque
+
+    from . import _pool
+
+    nw = _pool.workers()
+    pending: deque = deque()
+    lines = 0
+    forking = False
+
+    def settle():
+        nonlocal lines, forking
+        piece, fut = pending.popleft()
+        try:
+            res = fut.result()
+        except Exception:
+            res = None  # parsed again below, in order: the same error, at its place
+        if res is not None and res[5].n_unstamped == 0 and not res[5].unst_skipped:
+            lines += _merge_fork(res, lines, accs, bad, skipped, pre_ln, ctx)
+            return
+        forking = False
+        lines += _nmea_piece(piece, lines, allow_missing_checksum, accs, bad, skipped, only_key, pre_ln, ctx)
+
+    for buf, _ in _iter_file_chunks(path, chunk_bytes, count_lines=False):
+        for a, b in _piece_bounds(buf):
+            piece = buf[a:b]
+            if forking:
+                proto = NmeaScan(path=ctx.path, time_format=ctx.time_format, year=ctx.year, form=ctx.form,
+                                 labels=ctx.labels)
+                pending.append((piece, _pool.pool().submit(_fork_piece, piece, allow_missing_checksum, only_key,
+                                                           proto)))
+                while len(pending) > _AHEAD_PER_WORKER * nw:
+                    settle()
+                continue
+            while pending:
+                settle()
+            lines += _nmea_piece(piece, lines, allow_missing_checksum, accs, bad, skipped, only_key, pre_ln, ctx)
+            forking = (nw > 1 and ctx.form is not None and ctx.n_unstamped == 0 and ctx.nav is None
+                       and not ctx.unst_skipped)
+        del buf
+    while pending:
+        settle()
+    return lines
+
+
+def _fork_piece(piece, allow_missing_checksum, only_key, ctx: NmeaScan):
+    """One piece parsed apart from line 0: ``(lines, accs, bad, skipped, pre_ln, ctx)``."""
+    accs: dict = {}
+    bad = Tally()
+    skipped: dict = {}
+    pre_ln: list = []
+    n = _nmea_piece(piece, 0, allow_missing_checksum, accs, bad, skipped, only_key, pre_ln, ctx)
+    return n, accs, bad, skipped, pre_ln, ctx
+
+
+def _merge_fork(res, line0, accs, bad, skipped, pre_ln, ctx: NmeaScan) -> int:
+    """Merge a :func:`_fork_piece` result as if its lines came after ``line0`` lines: what
+    :func:`_nmea_piece` would have added to the accumulators and the scan state."""
+    n, f_accs, f_bad, f_skipped, f_pre, fctx = res
+    memo: dict = {}
+
+    def sh(part):
+        """Line numbers plus line0 (a part listed twice, e.g. in ``ln`` and ``all_ln``, once)."""
+        got = memo.get(id(part))
+        if got is None:
+            if isinstance(part, LineRange):
+                got = LineRange(part.start + line0, part.n)
+            else:
+                got = part + line0
+            memo[id(part)] = got
+        return got
+
+    for key, la in f_accs.items():
+        acc = accs.get(key)
+        if acc is None:
+            acc = accs[key] = KeyAcc(la.kind)
+        acc.lines += la.lines
+        acc.n_iso += la.n_iso
+        acc.n_stamped += la.n_stamped
+        acc.n_unstamped += la.n_unstamped
+        acc.all_ln.extend(sh(p) for p in la.all_ln)
+        acc.tally.merge(la.tally.shifted(line0))
+        acc.t.extend(la.t)
+        acc.h.extend(la.h)
+        acc.ln.extend(sh(p) for p in la.ln)
+        acc.rt.extend(la.rt)
+        acc.novar.extend(la.novar)
+    bad.merge(f_bad.shifted(line0))
+    for k, v in f_skipped.items():
+        skipped[k] = skipped.get(k, 0) + v
+    pre_ln.extend(sh(p) for p in f_pre)
+    ctx.n_stamped += fctx.n_stamped
+    ctx.n_unstamped += fctx.n_unstamped
+    if fctx.carry_ln > 0:  # set by the piece (its line numbers start at 1)
+        ctx.carry_ln, ctx.carry_t = fctx.carry_ln + line0, fctx.carry_t
+    return n
 
 
 def _parts_concat(parts, sizes, fill):
@@ -713,14 +838,9 @@ def _read_nmea_body(path, *, sentence, talker, allow_missing_checksum, start_tim
     accs: dict[str, KeyAcc] = {}
     bad = Tally()
     skipped: dict[str, int] = {}
-    lines = 0
     pre_ln: list = []
-    counted: list = []
     ctx = NmeaScan(path=path, time_format=time_format, year=year, navigation=bool(navigation))
-    for buf, before in _iter_file_chunks(path, chunk_bytes, counted):
-        k = nmea_chunk(buf, before, allow_missing_checksum, accs, bad, skipped, pre_ln=pre_ln, ctx=ctx)
-        lines += k
-        counted.append(k)
+    lines = _scan_file(path, chunk_bytes, allow_missing_checksum, accs, bad, skipped, pre_ln, ctx)
     if lines == 0:
         raise InputError(path, "empty file")
     key = choose_key(accs, sentence, path, bad, talker)

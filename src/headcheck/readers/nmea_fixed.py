@@ -222,26 +222,52 @@ def _iso_fixed(M, tp: _Template):
     return parse_iso(flat, s, s + tp.stamp_len)
 
 
+#: Upper-case hex characters of each byte value as a little-endian uint16 (``0x2B`` -> ``b"2B"``).
+_HEX_PAIR = np.frombuffer(b"".join(b"%02X" % v for v in range(256)), dtype="<u2").copy()
+
+#: Bytes of a group compared per step with the template (:func:`._bytes._rows_match`): the
+#: four work buffers stay in a core's L2 cache (read_many of the 12 h NMEA pair, 2 cores: 0.26 s
+#: against 0.32 s with the 1 MiB steps that suit the CSV pieces).
+_MATCH_BLOCK_BYTES = 128 << 10
+
+
 def _fast_rows(M, tp: _Template):
-    """(ok, t, h) for the rows of M under template tp; ok rows are valid samples."""
+    """(ok, t, h) for the rows of M under template tp; ok rows are valid samples.
+
+    One numpy call per column over the whole group: decoding in cache-sized blocks was
+    slower (read_many of the 12 h pair, 2 cores: 0.51 s with 256 KiB blocks against 0.27 s), as
+    each of the ~40 calls of a block hands the GIL over between the pool's threads."""
     n, P = M.shape
-    ok = _rows_match(M, tp.tmpl, tp.lim)
-    h1 = _HEX[M[:, tp.hex_cols[0]]]
-    h2 = _HEX[M[:, tp.hex_cols[1]]]
+    ok = _rows_match(M, tp.tmpl, tp.lim, block_bytes=_MATCH_BLOCK_BYTES)
+    t = np.empty(n)
+    h = np.empty(n)
     x = np.full(n, tp.cs_const, dtype=np.uint8)
     for c in tp.body_var_cols:
         x ^= M[:, c]
-    ok &= (h1 >= 0) & (h2 >= 0) & ((h1 * 16 + h2) == x)
-    hm = _digits_value(M, tp.field_cols)
-    h = hm.astype(np.float64) / _POW10[tp.field_nfrac]
+    c0, c1 = tp.hex_cols
+    if M.flags.c_contiguous and c1 == c0 + 1:
+        # both checksum characters as one uint16 against the upper-case pair of the XOR; the
+        # rows that differ (lower or mixed case hex, or a wrong checksum) checked one by one
+        given = np.ndarray((n,), dtype="<u2", buffer=M, offset=c0, strides=(P,))
+        good = _HEX_PAIR[x] == given
+        if not good.all():
+            r = np.flatnonzero(~good)
+            h1, h2 = _HEX[M[r, c0]], _HEX[M[r, c1]]
+            good[r] = (h1 >= 0) & (h2 >= 0) & ((h1 * 16 + h2) == x[r])
+        ok &= good
+    else:
+        h1, h2 = _HEX[M[:, c0]], _HEX[M[:, c1]]
+        ok &= (h1 >= 0) & (h2 >= 0) & ((h1 * 16 + h2) == x)
+    np.divide(_digits_value(M, tp.field_cols), _POW10[tp.field_nfrac], out=h)  # int64 -> float64, then /
     ok &= (h >= 0.0) & (h <= 360.0)
     if tp.stamp == "dec":
-        t = _digits_value(M, tp.stamp_cols).astype(np.float64) / _POW10[tp.stamp_nfrac]
+        np.divide(_digits_value(M, tp.stamp_cols), _POW10[tp.stamp_nfrac], out=t)
     elif tp.stamp in ("iso", "form"):
-        t, tok = _iso_fixed(M, tp)
+        tt, tok = _iso_fixed(M, tp)
+        t[:] = tt
         ok &= tok
     else:
-        t = np.full(n, np.nan)
+        t[:] = np.nan
     return ok, t, h
 
 
@@ -289,7 +315,8 @@ def _commit_fast(local, tp, ok, t, h, idx, line0, handled):
 def nmea_fast(buf, line0, allow_missing_checksum, local, only_key, ctx=None):
     """Fixed-layout pass over a chunk: returns (starts, ends, nlines, rest).
 
-    ``rest`` holds the indices of the lines left to the general scan (None: all of them).
+    ``rest`` holds the indices of the lines left to the general scan (None: all of them;
+    empty: none, and then ``starts`` and ``ends`` are None).
     Accepted samples go into ``local`` (per key, one array per group).
     """
     first_nl = int(np.argmax(buf[: 1 << 16] == 10)) if buf.size else -1
@@ -301,11 +328,14 @@ def nmea_fast(buf, line0, allow_missing_checksum, local, only_key, ctx=None):
         # their only newline at the end, so when all match, no line hides inside a row;
         # otherwise the newlines are counted before the rows are taken as the lines.
         res = _fast_group(buf.reshape(n_exp, P), P - 1, P, allow_missing_checksum, only_key, ctx)
-        if (res is not None and bool(res[1].all())) or int(np.count_nonzero(buf == 10)) == n_exp:
+        all_ok = res is not None and bool(res[1].all())
+        if all_ok or int(np.count_nonzero(buf == 10)) == n_exp:
+            handled = np.zeros(n_exp, dtype=bool)
+            if res is not None and _commit_fast(local, *res, None, line0, handled) and all_ok:
+                return None, None, n_exp, np.zeros(0, dtype=np.int64)  # every line taken: no bounds needed
             starts = np.arange(n_exp, dtype=np.int64) * P
             ends = starts + (P - 1)
-            handled = np.zeros(n_exp, dtype=bool)
-            if res is None or not _commit_fast(local, *res, None, line0, handled):
+            if res is None or not handled.any():
                 return starts, ends, n_exp, None
             return starts, ends, n_exp, np.flatnonzero(~handled)
         del res

@@ -42,7 +42,7 @@ __all__ = [
     "SOKAL_C", "LAZY_LAGS", "IntegratedTime", "autocovariance", "cross_covariance",
     "sokal_window", "initial_sequence", "variance_time", "bartlett_factor", "sokal_need",
     "geyer_need", "combine_needs", "integrated_time", "n_effective", "segment_ranges", "fast_len",
-    "COARSE_BLOCKS", "COARSE_SPAN",
+    "COARSE_BLOCKS", "COARSE_SPAN", "COARSE_TOL", "COARSE_FINE_BLOCKS",
 ]
 
 #: Sokal's window constant: the lag sum stops at the first M with M >= C * tau(M).
@@ -74,6 +74,14 @@ _PACK_OVERHEAD = 2
 #: short against every lag it serves (see :func:`_acov_coarse`).
 COARSE_BLOCKS = 1 << 16
 COARSE_SPAN = 64
+#: ``coarse_tol``: the checked coarse path (see :func:`_coarse_checked`) keeps the block-mean
+#: lags only when, on the exact lags (K/2, K], their sum of rho^2 is within coarse_tol times the
+#: relative sd of Sokal's sum there, sqrt(2 (2K + 1) / N); COARSE_TOL is the value the variance
+#: checks use (5 % of that sd), COARSE_FINE_BLOCKS their number of block means (blocks of 8
+#: samples on 2 M samples: a 400-sample oscillation of rho keeps ~99.5 % of its rho^2, while
+#: 32-sample blocks lose ~7 %).
+COARSE_TOL = 0.05
+COARSE_FINE_BLOCKS = 1 << 18
 
 
 @dataclass(frozen=True)
@@ -248,7 +256,8 @@ def _acov_segments(d: np.ndarray, segs, maxlag: int | None = None,
     return tot / N
 
 
-def _acov_coarse(d, segs, K: int, maxlag: int, shift: float = 0.0) -> np.ndarray:
+def _acov_coarse(d, segs, K: int, maxlag: int, shift: float = 0.0,
+                 blocks: int = COARSE_BLOCKS, start: int | None = None) -> np.ndarray:
     """gamma(K+1 .. maxlag) of a centred series, from the autocovariance of its block means.
 
     With z_m the means of consecutive blocks of b samples (whole blocks within each segment),
@@ -265,9 +274,14 @@ def _acov_coarse(d, segs, K: int, maxlag: int, shift: float = 0.0) -> np.ndarray
     value, and a lag where |rho| crosses a level moves by about that noise over the slope of rho.
     Not for short lags (a white-noise spike or a short correlation would be blurred): the lags up
     to K stay exact. One transform of ~N / b samples instead of one of N + maxlag.
+
+    ``blocks``: the number of block means (b = N / blocks rounded up, at most K / COARSE_SPAN);
+    ``start``: return the lags start .. maxlag instead of K+1 .. maxlag (for a comparison with
+    exact lags).
     """
     N = sum(b - a for a, b in segs)
-    blk = max(1, min(K // COARSE_SPAN, -(-N // COARSE_BLOCKS)))
+    blk = max(1, min(K // COARSE_SPAN, -(-N // int(blocks))))
+    k0 = K + 1 if start is None else int(start)
     zs, zsegs, at = [], [], 0
     for a, b in segs:
         m = (b - a) // blk
@@ -275,7 +289,7 @@ def _acov_coarse(d, segs, K: int, maxlag: int, shift: float = 0.0) -> np.ndarray
             zs.append(d[a : a + m * blk].reshape(m, blk).mean(axis=1) - shift)
             zsegs.append((at, at + m))
             at += m
-    out = np.zeros(maxlag - K)
+    out = np.zeros(maxlag + 1 - k0)
     if not zs:
         return out
     z = np.concatenate(zs)
@@ -286,13 +300,43 @@ def _acov_coarse(d, segs, K: int, maxlag: int, shift: float = 0.0) -> np.ndarray
     # linear interpolation at every lag k = j blk + r, 0 <= r < blk, as one outer product
     frac = np.arange(blk) / float(blk)
     grid = gz[:-1, None] + (gz[1:] - gz[:-1])[:, None] * frac[None, :]
-    return grid.ravel()[K + 1 : maxlag + 1]
+    return grid.ravel()[k0 : maxlag + 1]
 
 
-def _acov_lazy(d, segs, maxlag, need, start_lag=0, coarse_beyond=None, shift=0.0) -> np.ndarray:
+def _coarse_checked(g, d, segs, K, full, shift, blocks, tol):
+    """The lags K+1 .. full from block means (:func:`_acov_coarse`), or None when they fail the
+    check on the exact lags g[0..K].
+
+    The block means smooth gamma by a triangle of half-width b and the lags between block lags
+    are interpolated: a component of gamma oscillating over P lags keeps a share ~1 - 0.2
+    (2 pi b / P)^2 of its rho^2 -- the same share at every lag (a linear filter of gamma), so the
+    error of a sum of rho^2 over long lags shows on the lags the exact range already holds. The
+    coarse grid is therefore also computed on (K/2, K] and its sum of rho^2 there compared with
+    the exact one: the block-mean lags are kept only when the relative difference is at most
+    ``tol`` sqrt(2 (2K + 1) / N), tol times the relative sd of Sokal's sum tau(K) (Bartlett; the
+    sd is larger at every window beyond K). Else None: the caller computes the exact lags. A
+    check on data, not a bound: a component whose share of rho^2 grows beyond K (a coherent
+    oscillation under a broad correlation that dies out near K) can be underweighted by the
+    ratio of its shares -- tests compare with the exact path on such series.
+    """
+    N = sum(b - a for a, b in segs)
+    k0 = K // 2 + 1
+    gc = _acov_coarse(d, segs, K, full, shift, blocks, start=k0)
+    ex = g[k0 : K + 1]
+    se = float(np.einsum("i,i->", ex, ex))
+    co = gc[: K + 1 - k0]
+    sc = float(np.einsum("i,i->", co, co))
+    if not se > 0 or abs(sc - se) > tol * math.sqrt(2.0 * (2 * K + 1) / N) * se:
+        return None
+    return gc[K + 1 - k0 :]
+
+
+def _acov_lazy(d, segs, maxlag, need, start_lag=0, coarse_beyond=None, shift=0.0,
+               coarse_blocks=COARSE_BLOCKS, coarse_tol=None) -> np.ndarray:
     """_acov_segments up to `maxlag`, computed only as far as ``need`` says (see the module);
     with ``coarse_beyond`` K, the lags beyond K from block means when the rule is undecided
-    within K exact lags (:func:`_acov_coarse`)."""
+    within K exact lags (:func:`_acov_coarse`; with ``coarse_tol``, only when they pass
+    :func:`_coarse_checked`, else all lags exact)."""
     longest = max(b - a for a, b in segs)
     full = int(min(maxlag, longest - 1))
     coarse = coarse_beyond is not None and 4 * int(coarse_beyond) < full
@@ -316,7 +360,12 @@ def _acov_lazy(d, segs, maxlag, need, start_lag=0, coarse_beyond=None, shift=0.0
         if g is None or g.size != K + 1:
             g = _acov_segments(d, segs, K, shift)
         if g[0] > 0 and need(g / g[0]):
-            return np.concatenate([g, _acov_coarse(d, segs, K, full, shift)])
+            if coarse_tol is None:
+                return np.concatenate([g, _acov_coarse(d, segs, K, full, shift, coarse_blocks)])
+            tail = _coarse_checked(g, d, segs, K, full, shift, coarse_blocks, coarse_tol)
+            if tail is not None:
+                return np.concatenate([g, tail])
+            return _acov_segments(d, segs, full, shift)
         return g
     return _acov_segments(d, segs, full, shift)
 
@@ -324,7 +373,8 @@ def _acov_lazy(d, segs, maxlag, need, start_lag=0, coarse_beyond=None, shift=0.0
 def autocovariance(x, max_lag=None, segments=None, *, demean=True,
                    need: Callable[[np.ndarray], int] | None = None,
                    start_lag: int = 0, coarse_beyond: int | None = None,
-                   shift: float | None = None) -> np.ndarray:
+                   shift: float | None = None, coarse_blocks: int = COARSE_BLOCKS,
+                   coarse_tol: float | None = None) -> np.ndarray:
     """Pooled autocovariance gamma(0..max_lag) of a series, within segments, by FFT.
 
     gamma(k) = sum_seg sum_i d_i d_{i+k} / N, with d = x minus its pooled mean (or x itself
@@ -353,6 +403,12 @@ def autocovariance(x, max_lag=None, segments=None, *, demean=True,
         correlation (the error law's), not for a window that must resolve single lags. Only when
         max_lag > 4 K; None = all lags exact.
     shift : with ``demean=False``, the constant to subtract (a mean computed elsewhere).
+    coarse_blocks : with ``coarse_beyond``, the number of block means (default COARSE_BLOCKS;
+        more blocks: shorter ones, less smoothing, a longer transform).
+    coarse_tol : with ``coarse_beyond``, keep the block-mean lags only if they pass the check
+        of ``_coarse_checked`` on the exact lags (K/2, K] (their sum of rho^2 within coarse_tol
+        times its relative sd), else compute all lags exactly; None = no check. For sums of
+        rho^2 over long lags (Sokal's window of tau_var: COARSE_TOL, COARSE_FINE_BLOCKS).
 
     Returns
     -------
@@ -380,7 +436,8 @@ def autocovariance(x, max_lag=None, segments=None, *, demean=True,
     if m < 0:
         raise HeadcheckError(f"max_lag must be >= 0, got {max_lag}")
     if need is not None:
-        return _acov_lazy(d, segs, m, need, start_lag, coarse_beyond, shift)
+        return _acov_lazy(d, segs, m, need, start_lag, coarse_beyond, shift, coarse_blocks,
+                          coarse_tol)
     return _acov_segments(d, segs, m, shift)
 
 

@@ -1,0 +1,79 @@
+"""Fork-join of independent pieces of one align() call on two cores (private).
+
+Each piece is a function of its inputs only that writes its own part of preallocated
+outputs (or returns its result); :func:`run` returns the results in the order given, so
+nothing depends on which thread ran first. numpy releases the GIL in its array loops, so two
+pieces use two cores. Pieces are cut only for large inputs (:data:`MIN_ELEMENTS`): below,
+everything stays on the calling thread.
+"""
+
+from __future__ import annotations
+
+import contextvars
+import os
+import threading
+
+__all__ = ["THREADS", "MIN_ELEMENTS", "pieces", "alone", "run"]
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+#: Pieces run at once (the cores this process may use, at most 2); 1: every :func:`run` is a loop.
+THREADS = max(1, min(2, _cores()))
+
+#: Elements below which the callers do not cut their work (a thread costs ~0.1 ms).
+MIN_ELEMENTS = 1 << 18
+
+
+_local = threading.local()
+
+
+def pieces(n: int) -> int:
+    """Into how many pieces to cut work on n elements: THREADS, or 1 below MIN_ELEMENTS or
+    on a thread that runs :func:`alone`."""
+    return THREADS if n >= MIN_ELEMENTS and THREADS > 1 and not getattr(_local, "alone", False) else 1
+
+
+def alone(fn):
+    """fn() without cutting its work into pieces (on this thread): for work that runs beside
+    other work already cut into pieces."""
+    prev = getattr(_local, "alone", False)
+    _local.alone = True
+    try:
+        return fn()
+    finally:
+        _local.alone = prev
+
+
+def run(fns) -> list:
+    """``[f() for f in fns]``: fns[1:] each on a thread of its own (when THREADS > 1), fns[0]
+    on the calling thread, each in a copy of the caller's context (numpy's error state). All
+    are finished before the first exception (in the order of fns) is raised."""
+    fns = list(fns)
+    if THREADS < 2 or len(fns) < 2:
+        return [f() for f in fns]
+    out = [None] * len(fns)
+    err = [None] * len(fns)
+
+    def call(i, ctx=None):
+        try:
+            out[i] = ctx.run(fns[i]) if ctx is not None else fns[i]()
+        except BaseException as exc:  # noqa: BLE001 - re-raised below, in order
+            err[i] = exc
+
+    ths = [threading.Thread(target=call, args=(i, contextvars.copy_context()), name="headcheck-align", daemon=True)
+           for i in range(1, len(fns))]
+    for t in ths:
+        t.start()
+    call(0)
+    for t in ths:
+        t.join()
+    for e in err:
+        if e is not None:
+            raise e
+    return out
