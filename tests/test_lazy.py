@@ -33,22 +33,3 @@ def test_lazy_module_repr_says_whether_loaded():
     assert repr(m) == "LazyModule('json', loaded=False)"
     assert m.dumps([1]) == "[1]"
     assert repr(m) == "LazyModule('json', loaded=True)"
-
-
-def test_prefetch_imports_on_a_thread_and_leaves_errors_to_the_user():
-    out = _fresh(
-        "import sys\n"
-        "from headcheck._lazy import prefetch\n"
-        "th = prefetch('scipy.special')\n"
-        "alive = th is not None and not th.daemon\n"
-        "th.join()\n"
-        "again = prefetch('scipy.special')\n"
-        "bad = prefetch('headcheck_no_such_module')\n"
-        "bad.join()\n"
-        "try:\n"
-        "    import headcheck_no_such_module\n"
-        "    err = 'none'\n"
-        "except ImportError:\n"
-        "    err = 'ImportError'\n"
-        "print(alive, 'scipy.special' in sys.modules, again, err)")
-    assert out == "True True None ImportError"

@@ -1,21 +1,20 @@
-"""Heavy modules imported on first use, or ahead of use on a second thread.
+"""Heavy modules imported on first use.
 
 scipy.special costs ~0.15-0.2 s to import (its array-API layer loads numpy.testing and
 numpy.f2py), more than a whole short analysis. :class:`LazyModule` stands in for such a module
 at import time and imports it on the first attribute access, so that the commands and modules
 that never reach a tail probability (``headcheck --help``, ``plan`` tables of closed forms,
-importing :mod:`headcheck.campaign`) do not pay for it. :func:`prefetch` imports a module that
-will surely be needed on a second thread, while this one works in numpy (which releases the
-GIL): the analysis starts it when it begins to align, a phase that uses one core.
+importing :mod:`headcheck.campaign`) do not pay for it. (Importing it in a background thread
+while the logs are read or aligned was measured twice and gained nothing on 2 cores: 1.24-1.44 s
+either way on the 12 h pair, then, once align ran on two threads, 1.14-1.83 s with and without
+over 8 runs each: reading, align and the diagnostics already use both cores.)
 """
 
 from __future__ import annotations
 
 import importlib
-import sys
-import threading
 
-__all__ = ["LazyModule", "prefetch"]
+__all__ = ["LazyModule"]
 
 
 class LazyModule:
@@ -40,31 +39,3 @@ class LazyModule:
 
     def __repr__(self) -> str:
         return f"LazyModule({self._name!r}, loaded={self._module is not None})"
-
-
-def prefetch(name: str) -> threading.Thread | None:
-    """Import module `name` on a background thread (None when it is already imported).
-
-    The thread is not a daemon: the interpreter waits for the import at exit, so an import is
-    never cut in half. A later ``import`` of the same module in another thread waits for this
-    one (Python's per-module import lock) and gets the same module; an import error is raised
-    there again, where the module is used.
-
-    Examples
-    --------
-    >>> th = prefetch("json")   # json is imported already: nothing to do
-    >>> th is None
-    True
-    """
-    if name in sys.modules:
-        return None
-
-    def _load():
-        try:
-            importlib.import_module(name)
-        except Exception:  # re-raised by the import where the module is used
-            pass
-
-    th = threading.Thread(target=_load, name=f"prefetch {name}")
-    th.start()
-    return th

@@ -56,7 +56,6 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, method, options
-from ._lazy import prefetch
 from .angles import UNITS, from_deg
 from .errors import HeadcheckError, InputError
 from .jsonout import clean as _clean
@@ -952,9 +951,6 @@ def _read_pair(spec: RunSpec, cfg: CampaignConfig, progress, cache=None) -> _Pai
         files = [f.with_navigation() for f in files]
     tl, rl = _read_logs(files, cache)
     progress(f"{spec.name}: aligning")
-    # the verdict's tail probabilities need scipy.special (~0.2 s to import): import it on the
-    # core that align leaves idle (1.26 -> 1.20 s on the 12 h pair, see _lazy)
-    prefetch("scipy.special")
     al = align.align(tl, rl, **_align_kwargs(cfg))
     summary = AlignmentSummary.of(al)
     nav = tuple(lg.navigation for lg in (rl, tl) if lg.navigation is not None)  # the reference's first

@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import os
 
+from ._threads import cores
+
 __all__ = ["MIN_SIZE", "COLD_MIN_SIZE", "COLD_COMPILE_S", "mode", "get", "cached", "will_compile",
            "set_notifier", "compile_all", "split_rows", "release_free_memory"]
 
@@ -193,7 +195,7 @@ def compile_all() -> bool:
 def split_rows(kernel, n, *args, min_rows=1 << 16):
     """Run ``kernel(*args[:2], r0, r1, *args[2:])`` over row ranges covering [0, n) on up to
     two threads (the kernels release the GIL); True if every part returned True."""
-    parts = min(2, os.cpu_count() or 1) if n >= 2 * min_rows else 1
+    parts = min(2, cores()) if n >= 2 * min_rows else 1
     if parts == 1:
         return bool(kernel(*args[:2], 0, n, *args[2:]))
     from concurrent.futures import ThreadPoolExecutor

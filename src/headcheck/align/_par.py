@@ -10,21 +10,15 @@ everything stays on the calling thread.
 from __future__ import annotations
 
 import contextvars
-import os
 import threading
+
+from .._threads import cores
 
 __all__ = ["THREADS", "MIN_ELEMENTS", "pieces", "alone", "run"]
 
 
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
-
-
-#: Pieces run at once (the cores this process may use, at most 2); 1: every :func:`run` is a loop.
-THREADS = max(1, min(2, _cores()))
+#: Pieces run at once (headcheck._threads.cores(), at most 2); 1: every :func:`run` is a loop.
+THREADS = max(1, min(2, cores()))
 
 #: Elements below which the callers do not cut their work (a thread costs ~0.1 ms).
 MIN_ELEMENTS = 1 << 18

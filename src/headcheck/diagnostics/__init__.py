@@ -33,11 +33,12 @@ in ``docs/diagnostics.md``. The functions named like their module (``stationarit
 from __future__ import annotations
 
 import math
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._threads import cores
 from ..errors import HeadcheckError
 from ..stats.autocorr import SOKAL_C
 from ._run import Run, asdict
@@ -132,15 +133,19 @@ def _guarded(name, skipped, fn, fallback):
 
 class _SecondThread:
     """Jobs for one worker thread; a job it has not started by the time its result is asked
-    for runs in the asking thread instead (the machine has two cores: the caller is the other
-    worker). Exceptions propagate as from a direct call."""
+    for runs in the asking thread instead (the caller is the other worker). With one core
+    (headcheck._threads.cores()) every job runs in the asking thread. Exceptions propagate as
+    from a direct call."""
 
     def __init__(self):
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="headcheck-diagnose")
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="headcheck-diagnose") if cores() > 1 else None
         self._calls = {}
 
     def submit(self, fn, *args):
-        fut = self._pool.submit(fn, *args)
+        if self._pool is None:
+            fut = Future()  # never started: result() runs it
+        else:
+            fut = self._pool.submit(fn, *args)
         self._calls[fut] = (fn, args)
         return fut
 
@@ -153,7 +158,8 @@ class _SecondThread:
     def shutdown(self):
         for fut in self._calls:
             fut.cancel()
-        self._pool.shutdown(wait=True)
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
 
 
 def _iid_variance(run: Run) -> VarianceUncertainty:

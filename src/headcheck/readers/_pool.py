@@ -7,6 +7,8 @@ from __future__ import annotations
 import os
 import threading
 
+from .._threads import cores
+
 __all__ = ["workers", "pool"]
 
 _LOCK = threading.Lock()
@@ -14,12 +16,8 @@ _STATE: dict = {}
 
 
 def workers() -> int:
-    """Worker threads: the cores this process may use, at most 4."""
-    try:
-        n = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        n = os.cpu_count() or 1
-    return max(1, min(4, n))
+    """Worker threads: headcheck._threads.cores(), at most 4."""
+    return max(1, min(4, cores()))
 
 
 def pool():

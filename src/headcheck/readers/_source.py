@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._threads import cores
 from ..errors import InputError
 
 __all__ = ["Source", "open_source", "detect_format", "check_regular", "read_regular"]
@@ -208,9 +209,12 @@ class _Guarded:
         self.close()
 
 
-def read_regular(path: str, threads: int = 2) -> np.ndarray:
+def read_regular(path: str, threads: int | None = None) -> np.ndarray:
     """The bytes of a regular file as a uint8 array, read with ``pread`` on up to ``threads``
-    threads (no memory map). A file that shrinks while it is read is refused."""
+    threads (None: min(2, headcheck._threads.cores())), no memory map. A file that shrinks
+    while it is read is refused."""
+    if threads is None:
+        threads = min(2, cores())
     fd = _open_fd(path)
     try:
         n = os.fstat(fd).st_size

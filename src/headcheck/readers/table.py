@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import kernels
+from .._threads import cores
 from ..angles import to_deg, unit_factor
 from ..errors import InputError
 from ._bytes import (_POW10, _compact_lines, _digits_value, _rate_times, _rows_match, _strip, _wrap360,
@@ -559,7 +560,7 @@ def fixed_csv_file(src: Source, off: int, sep: str, names, columns):
         out = np.empty((len(columns), n))
         R = max(1, min(FIXED_PIECE_BYTES // P, n))
         starts = list(range(0, n, R))
-        workers = 2 if len(starts) > 1 else 1
+        workers = min(2, cores()) if len(starts) > 1 else 1
 
         def work(w):
             """Pieces w, w + workers, ...: read into this worker's buffer, decode, store."""
