@@ -290,12 +290,7 @@ def _merge_fork(res, line0, accs, bad, skipped, pre_ln, ctx: NmeaScan) -> int:
         acc = accs.get(key)
         if acc is None:
             acc = accs[key] = KeyAcc(la.kind)
-        acc.lines += la.lines
-        acc.n_iso += la.n_iso
-        acc.n_stamped += la.n_stamped
-        acc.n_unstamped += la.n_unstamped
-        acc.all_ln.extend(sh(p) for p in la.all_ln)
-        acc.tally.merge(la.tally.shifted(line0))
+        acc.add_counts(la, (sh(p) for p in la.all_ln), la.tally.shifted(line0))
         acc.t.extend(la.t)
         acc.h.extend(la.h)
         acc.ln.extend(sh(p) for p in la.ln)
@@ -388,12 +383,7 @@ def _nmea_piece(buf, line0, allow_missing_checksum, accs, bad, skipped, only_key
         acc = accs.get(key)
         if acc is None:
             acc = accs[key] = KeyAcc(la.kind)
-        acc.lines += la.lines
-        acc.n_iso += la.n_iso
-        acc.n_stamped += la.n_stamped
-        acc.n_unstamped += la.n_unstamped
-        acc.all_ln.extend(la.all_ln)
-        acc.tally.merge(la.tally)
+        acc.add_counts(la, la.all_ln, la.tally)
         if len(la.ln) == 1:
             acc.t.append(la.t[0])
             acc.h.append(la.h[0])

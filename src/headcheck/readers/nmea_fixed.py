@@ -46,6 +46,16 @@ class KeyAcc:
     n_unstamped: int = 0  # lines of this key without a stamp of their own
     novar: list = field(default_factory=list)  # HDG/HDM: kept samples without a variation, as t
 
+    def add_counts(self, other: "KeyAcc", all_ln, tally: Tally) -> None:
+        """Add another accumulator's line counts, with its line numbers ``all_ln`` and ``tally``
+        (the caller's: shifted when ``other`` counted from another first line)."""
+        self.lines += other.lines
+        self.n_iso += other.n_iso
+        self.n_stamped += other.n_stamped
+        self.n_unstamped += other.n_unstamped
+        self.all_ln.extend(all_ln)
+        self.tally.merge(tally)
+
 
 def key_kind(key: str) -> str | None:
     """Heading type of an address (``"INHDT"`` -> ``"HDT"``, ``"PSXN23"``), else None."""
