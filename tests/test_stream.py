@@ -438,3 +438,68 @@ def test_live_aligner_auto_offset_applies_the_early_estimate():
     r = la.finish()
     assert r.offset_applied_s == pytest.approx(TRUE_OFFSET, abs=5 * (r.time_offset_sd_s or 1e-3) + 2e-3)
     assert abs(r.moments.mean) < 0.01  # the offset no longer biases x on the turning ship
+
+
+def test_sine_p_value_is_uniform_without_a_sinusoid_and_small_with_one():
+    """Under "no sinusoid" (white noise) P(p < q) = q, the chi^2_2 law of (A / sd)^2; with a
+    sinusoid of 4 noise sd the p is tiny. Monte Carlo, 600 series, fixed seed: the fraction below
+    0.05 within 3.5 binomial sd of 0.05."""
+    from headcheck._stream_stats import SineProjection, sine_p_value
+
+    rng = np.random.default_rng(11)
+    t = np.arange(3000.0)
+    ps = []
+    for _ in range(600):
+        sp = SineProjection(600.0)
+        sp.add(rng.standard_normal(t.size), t)
+        amp, sd, _, _ = sp.fit(1.0)
+        ps.append(sine_p_value(amp, sd))
+    ps = np.array(ps)
+    for q in (0.05, 0.2, 0.5):
+        assert abs(np.mean(ps < q) - q) <= 3.5 * np.sqrt(q * (1 - q) / ps.size)
+    sp = SineProjection(600.0)
+    sp.add(0.2 * np.sin(2 * np.pi * t / 600.0) + rng.standard_normal(t.size), t)
+    assert sine_p_value(*sp.fit(1.0)[:2]) < 1e-6
+    assert np.isnan(sine_p_value(1.0, 0.0))
+
+
+def _schuler_pair(d, amp, seed):
+    """6 h at 1 Hz (4.3 Schuler periods): the tested channel adds a bias, a Schuler oscillation of
+    `amp` deg and white noise to a slowly turning ship; the reference only its own noise."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 6 * 3600.0)
+    truth = (30.0 + 0.004 * t + 2.0 * np.sin(2 * np.pi * t / 900.0)) % 360
+    ht = (truth + 0.02 + amp * np.sin(2 * np.pi * t / 5064.0 + 0.7) + rng.normal(0, 0.01, t.size)) % 360
+    hr = (truth + rng.normal(0, 0.005, t.size)) % 360
+    pa, pb = Path(d) / f"t_{amp}.csv", Path(d) / f"r_{amp}.csv"
+    for p, h in ((pa, ht), (pb, hr)):
+        p.write_text("time,heading\n" + "".join(f"{1.7e9 + x:.3f},{y:.5f}\n" for x, y in zip(t, h)))
+    return pa, pb
+
+
+@pytest.mark.parametrize("amp", [0.03, 0.0])
+def test_streaming_verdict_counts_a_detected_schuler_oscillation_as_in_memory(tmp_path, capsys, amp):
+    """A Schuler oscillation the stream detects is a random-amplitude part of D~_x (~2 dof): the
+    interval and its decision follow the in-memory analysis, which removes it and counts it the
+    same way; without one, no periodic part is counted."""
+    from headcheck import cli
+
+    pa, pb = _schuler_pair(tmp_path, amp, seed=5)
+    base = ["analyze", "--tested", str(pa), "--reference", str(pb), "--sigma-ref", "0.005", "--eps-ref", "0.05",
+            "--sigma-max", "0.06", "--units", "deg", "--json"]
+    assert cli.main(base) == 0
+    mem = json.loads(capsys.readouterr().out)["runs"][0]
+    assert cli.main(base + ["--stream"]) == 0
+    st = json.loads(capsys.readouterr().out)["runs"][0]
+    p = st["alignment"]["diagnostics"]["schuler_p_value"]
+    schuler_mem = [c for c in mem["periodic"] if c["label"] == "schuler" and c["removed"]]
+    if amp:
+        assert schuler_mem and p < 1e-6
+        # both intervals rest on the oscillation's ~2 dof: a few dof, not thousands
+        assert st["interval_decision"]["dof"] < 6 and mem["interval_decision"]["dof"] < 6
+        assert st["interval_decision"]["decision"] == mem["interval_decision"]["decision"] == "undecided"
+        assert any("Schuler oscillation (streaming projection" in w for w in st["warnings"])
+    else:
+        assert not schuler_mem and p > 0.01
+        assert st["interval_decision"]["dof"] > 100
+        assert not any("Schuler oscillation (streaming projection" in w for w in st["warnings"])

@@ -217,6 +217,20 @@ class AllanPyramid:
         return taus, adev, self.cnt[ok].copy()
 
 
+def sine_p_value(amplitude: float, amplitude_sd: float) -> float:
+    """p of "no sinusoid" for a fitted amplitude and its sd: under it the two fitted components
+    are ~N(0, sd^2) each, so (A / sd)^2 ~ chi^2_2 and p = exp(-(A / sd)^2 / 2) (NaN without an sd).
+
+    Examples
+    --------
+    >>> round(sine_p_value(3.0, 1.0), 4)   # chi2(2).sf(9)
+    0.0111
+    """
+    if not amplitude_sd > 0 or not math.isfinite(amplitude):
+        return float("nan")
+    return math.exp(-0.5 * (amplitude / amplitude_sd) ** 2)
+
+
 class SineProjection:
     """Least squares x ~ a + b cos(w t) + c sin(w t) from streamed sums (t relative to the
     first time fed; x relative to its first value)."""

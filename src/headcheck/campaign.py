@@ -1101,13 +1101,28 @@ def analyze_run(spec: RunSpec, cfg: CampaignConfig, progress=_noop, cache=None) 
     var_dx = diag.var_dx if use else None
     extras = _estimate_extras(diag, pairs.alignment, use, streaming=x is None)
     sd = pairs.stream_diagnostics
+    stream_notes: list[str] = []
     if corr and sd is not None and math.isfinite(sd.var_dx) and sd.var_dx > 0:
         f = 1.0 / UNITS[cfg.units]  # deg -> units
         var_dx = sd.var_dx * f**4  # the streaming summaries' correlation-aware D(D~_x)
         n_eff_var = mom.n / sd.tau_var if sd.tau_var > 0 else None  # the n_eff of D~_x, as in memory
+        from .diagnostics import DETECTION_ALPHA
         from .stats.intervals import DofParts
 
-        extras["dof_parts"] = DofParts(n_eff=n_eff_var if n_eff_var and n_eff_var > 1 else None)
+        # a Schuler oscillation the streaming projection detects (at the in-memory detection
+        # level) is a random-amplitude part of D~_x, ~2 dof whatever n is, as in memory; n_eff is
+        # of x with the oscillation in it (smaller than the residual's): both conservative
+        pv = ()
+        if sd.schuler_p_value < DETECTION_ALPHA and math.isfinite(sd.schuler_amplitude):
+            a = sd.schuler_amplitude * f  # deg -> units
+            pv = (a * a / 2.0,)
+            stream_notes.append(
+                f"A Schuler oscillation (streaming projection at {sd.schuler_period_s / 60:.4g} min: amplitude "
+                f"{a:.3g} +- {sd.schuler_amplitude_sd * f:.2g} {cfg.units}, p = {sd.schuler_p_value:.2g}) adds "
+                f"{a * a / 2.0:.3g} {cfg.units}^2 to D~_x; its amplitude may change from run to run, so the "
+                "interval counts it as about 2 degrees of freedom, as the in-memory analysis does (it is not "
+                "removed before the correlation in streaming: n_eff is smaller)")
+        extras["dof_parts"] = DofParts(n_eff=n_eff_var if n_eff_var and n_eff_var > 1 else None, periodic_var=pv)
         if math.isfinite(sd.tau_x) and sd.tau_x > 0:
             mean_sd = math.sqrt(mom.var * sd.tau_x / mom.n)
         if not sd.window_converged:
@@ -1118,6 +1133,7 @@ def analyze_run(spec: RunSpec, cfg: CampaignConfig, progress=_noop, cache=None) 
                                   variant=cfg.variant, var_dx=var_dx, mean_sd=mean_sd, **extras)
     warnings = list(diag.warnings) if diag is not None else []
     warnings += list(pairs.notes)
+    warnings += stream_notes
     if pairs.no_time:
         warnings.append("the difference series has no time column: samples are taken as equally spaced "
                         "at 1 s, so periods and the Allan deviation are in samples, not seconds")

@@ -150,6 +150,10 @@ class StreamDiagnostics:
     schuler_period_s, schuler_amplitude, schuler_amplitude_sd, schuler_phase_rad : float
         Least-squares sinusoid of x at the Schuler period (deg); the sd is the white-noise sd
         scaled by tau_x.
+    schuler_p_value : float
+        p of "no oscillation at the Schuler period": (A / sd)^2 ~ chi^2_2 under it (the two
+        components' sum of squares), p = exp(-(A / sd)^2 / 2). tau_x is that of x with the
+        oscillation in it, so sd is too large and the test conservative.
     left_out : tuple of str
         The diagnostics of the in-memory path that streaming does not compute, with why.
     """
@@ -173,6 +177,7 @@ class StreamDiagnostics:
     schuler_amplitude_sd: float
     schuler_phase_rad: float
     left_out: tuple
+    schuler_p_value: float = float("nan")
 
     def to_dict(self) -> dict:
         from .jsonout import clean
@@ -180,7 +185,7 @@ class StreamDiagnostics:
         d = {f: getattr(self, f) for f in (
             "n", "max_lag", "tau_x", "n_eff", "tau_var", "var_dx", "var_dx_iid", "n_eff_batch", "var_dx_batch",
             "window_converged", "allan_taus_s", "allan_adev", "allan_count", "schuler_period_s",
-            "schuler_amplitude", "schuler_amplitude_sd", "schuler_phase_rad", "left_out")}
+            "schuler_amplitude", "schuler_amplitude_sd", "schuler_phase_rad", "schuler_p_value", "left_out")}
         d["autocovariance"] = self.autocovariance
         return clean(d)
 
@@ -643,6 +648,7 @@ class _Diag:
         self.allan.add(x, new_segment)
 
     def result(self, mom: Moments, pair_rate: float) -> StreamDiagnostics:
+        from ._stream_stats import sine_p_value
         from .stats.autocorr import initial_sequence, variance_time
 
         self.flush()
@@ -668,7 +674,8 @@ class _Diag:
             n_eff_batch=self.blocks.n_eff(var), var_dx_batch=self.blocks.var_of_var(), window_converged=conv,
             allan_taus_s=tuple(taus.tolist()), allan_adev=tuple(adev.tolist()),
             allan_count=tuple(int(c) for c in cnt), schuler_period_s=self.sine.period_s, schuler_amplitude=amp,
-            schuler_amplitude_sd=amp_sd, schuler_phase_rad=ph, left_out=LEFT_OUT)
+            schuler_amplitude_sd=amp_sd, schuler_phase_rad=ph, left_out=LEFT_OUT,
+            schuler_p_value=sine_p_value(amp, amp_sd))
 
     def block_summary(self) -> BlockSummary:
         B, n, mean, m2 = self.blocks.summary()

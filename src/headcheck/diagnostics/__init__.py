@@ -52,7 +52,7 @@ from .variance import MeanUncertainty, VarianceUncertainty, mean_uncertainty, va
 
 __all__ = [
     "SCHULER_PERIOD_S", "DAILY_PERIOD_S", "WAVE_BAND_S", "SOKAL_C", "RANDOM_AMPLITUDE_DOF",
-    "MIN_SCHULER_PERIODS", "RESERVATIONS", "HeadcheckError",
+    "MIN_SCHULER_PERIODS", "DETECTION_ALPHA", "RESERVATIONS", "HeadcheckError",
     "VarianceUncertainty", "MeanUncertainty", "variance_uncertainty", "mean_uncertainty",
     "PeriodicComponent", "periodic_components", "Stationarity", "stationarity",
     "Homogeneity", "homogeneity", "ErrorLaw", "error_law", "AllanResult", "allan",
@@ -61,6 +61,9 @@ __all__ = [
 
 #: A run shorter than this many Schuler periods cannot tell a Schuler oscillation from noise.
 MIN_SCHULER_PERIODS = 3
+#: Level of the detection (periodic components) and stationarity tests of :func:`diagnose`; the
+#: streaming analysis detects its Schuler projection at the same level.
+DETECTION_ALPHA = 0.01
 #: Warn about correlated samples when the correlation-aware sd of D~_x exceeds the iid one by
 #: this factor (20 %).
 CORRELATION_WARN_INFLATION = 1.2
@@ -246,7 +249,7 @@ def _reservations_for(vu, st, law, n_sch, skipped) -> list[str]:
 
 
 def diagnose(x, t, *, sigma_ref=None, reference_law="normal", segments=None,
-             alpha=0.01) -> RunDiagnostics:
+             alpha=DETECTION_ALPHA) -> RunDiagnostics:
     """Check one run against the paper's assumptions (independence, stationarity, law).
 
     Parameters
