@@ -811,3 +811,20 @@ def test_faster_counts_whole_blocks_equal_the_rule(seed, shift):
         assert pairing.faster_counts(t, used, lo, hi, gs, ge, shift) == want
     finally:
         mp.undo()
+
+
+@pytest.mark.parametrize("which", ["tested", "reference"])
+def test_stamps_that_mostly_repeat_are_refused_with_the_file_named(which):
+    """A log whose median stamp step is 0 (most stamps repeated: the readers drop such duplicates,
+    a log built by hand may not) has no period for the tolerance and gap rules: a one-line error
+    naming its file, not an OverflowError from the gap report."""
+    good = np.arange(0.0, 60.0, 0.5)
+    bad = np.array([0.0] * 6 + [1.0, 2.0, 50.0, 51.0])
+    tt, tr = (bad, good) if which == "tested" else (good, bad)
+    T = HeadingLog("T.csv", tt, np.linspace(0, 10, tt.size), "csv", "heading", tt.size)
+    R = HeadingLog("R.csv", tr, np.linspace(0, 10, tr.size), "csv", "heading", tr.size)
+    with pytest.raises(InputError) as e:
+        align(T, R)
+    msg = str(e.value)
+    assert msg.startswith(("T.csv" if which == "tested" else "R.csv") + ":") and "median step" in msg
+    assert "\n" not in msg

@@ -262,6 +262,10 @@ class _Geometry:
         tr = reference.t
         self.shift = shift
         self.p_t, self.p_r = prep.period(tt, shift), prep.period(tr)
+        for log, p in ((tested, self.p_t), (reference, self.p_r)):
+            if not (p > 0 and math.isfinite(p)):  # the period is the unit of every rule below
+                raise InputError(log.path, f"the median step of the time stamps is {p:g} s: most stamps repeat or "
+                                 "do not increase (drop duplicate stamps first, as the readers do)")
         self.slow_is_tested = self.p_t > self.p_r
         p_fast, p_slow = (self.p_r, self.p_t) if self.slow_is_tested else (self.p_t, self.p_r)
         self.tol = pairing.tolerance(p_fast, tolerance_s)
