@@ -36,3 +36,15 @@ def test_diagnose_on_one_thread_equals_two(monkeypatch):
     one = diagnostics.diagnose(x, t, sigma_ref=0.005).to_dict()
     assert started == []  # no worker thread at all
     assert one == two
+
+
+def test_run_keeps_order_and_uses_threads_only_with_cores(monkeypatch):
+    import threading
+
+    main = threading.get_ident()
+    for n, expect_other in ((1, False), (2, True)):
+        monkeypatch.setattr(_threads, "cores", lambda n=n: n)
+        got = _threads.run([lambda i=i: (i, threading.get_ident()) for i in range(3)])
+        assert [i for i, _ in got] == [0, 1, 2]
+        assert got[0][1] == main
+        assert any(tid != main for _, tid in got[1:]) is expect_other

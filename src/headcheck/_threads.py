@@ -11,9 +11,11 @@ order (the tests compare one thread with several).
 
 from __future__ import annotations
 
+import contextvars
 import os
+import threading
 
-__all__ = ["cores", "ENV"]
+__all__ = ["cores", "run", "ENV"]
 
 #: Environment variable that overrides the thread count (a positive integer).
 ENV = "HEADCHECK_THREADS"
@@ -40,3 +42,40 @@ def cores() -> int:
         return len(os.sched_getaffinity(0)) or 1
     except (AttributeError, OSError):
         return os.cpu_count() or 1
+
+
+def run(fns) -> list:
+    """``[f() for f in fns]`` with fns[1:] each on a thread of its own and fns[0] on the calling
+    thread (all on the calling thread when :func:`cores` is 1): THE fork-join of headcheck's
+    pieces. Each runs in a copy of the caller's context (numpy's error state); the results come
+    in the order of fns, and all are finished before the first exception (in that order) is
+    raised, so nothing depends on which thread ran first.
+
+    Examples
+    --------
+    >>> run([lambda i=i: i * i for i in range(4)])
+    [0, 1, 4, 9]
+    """
+    fns = list(fns)
+    if len(fns) < 2 or cores() < 2:
+        return [f() for f in fns]
+    out = [None] * len(fns)
+    err = [None] * len(fns)
+
+    def call(i, ctx=None):
+        try:
+            out[i] = ctx.run(fns[i]) if ctx is not None else fns[i]()
+        except BaseException as exc:  # noqa: BLE001 - re-raised below, in order
+            err[i] = exc
+
+    ths = [threading.Thread(target=call, args=(i, contextvars.copy_context()), name="headcheck-piece", daemon=True)
+           for i in range(1, len(fns))]
+    for t in ths:
+        t.start()
+    call(0)
+    for t in ths:
+        t.join()
+    for e in err:
+        if e is not None:
+            raise e
+    return out

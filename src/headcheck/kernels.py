@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import os
 
-from ._threads import cores
+from ._threads import cores, run
 
 __all__ = ["MIN_SIZE", "COLD_MIN_SIZE", "COLD_COMPILE_S", "mode", "get", "cached", "will_compile",
            "set_notifier", "compile_all", "split_rows", "release_free_memory"]
@@ -196,14 +196,9 @@ def split_rows(kernel, n, *args, min_rows=1 << 16):
     """Run ``kernel(*args[:2], r0, r1, *args[2:])`` over row ranges covering [0, n) on up to
     two threads (the kernels release the GIL); True if every part returned True."""
     parts = min(2, cores()) if n >= 2 * min_rows else 1
-    if parts == 1:
-        return bool(kernel(*args[:2], 0, n, *args[2:]))
-    from concurrent.futures import ThreadPoolExecutor
-
     edges = [n * k // parts for k in range(parts + 1)]
-    with ThreadPoolExecutor(parts) as ex:
-        futs = [ex.submit(kernel, *args[:2], edges[k], edges[k + 1], *args[2:]) for k in range(parts)]
-        return all(bool(f.result()) for f in futs)
+    return all(bool(r) for r in run([lambda a=a, b=b: kernel(*args[:2], a, b, *args[2:])
+                                     for a, b in zip(edges[:-1], edges[1:])]))
 
 
 def release_free_memory() -> None:

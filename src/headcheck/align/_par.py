@@ -9,16 +9,15 @@ everything stays on the calling thread.
 
 from __future__ import annotations
 
-import contextvars
 import threading
 
-from .._threads import cores
+from .. import _threads
 
 __all__ = ["THREADS", "MIN_ELEMENTS", "pieces", "alone", "run"]
 
 
 #: Pieces run at once (headcheck._threads.cores(), at most 2); 1: every :func:`run` is a loop.
-THREADS = max(1, min(2, cores()))
+THREADS = max(1, min(2, _threads.cores()))
 
 #: Elements below which the callers do not cut their work (a thread costs ~0.1 ms).
 MIN_ELEMENTS = 1 << 18
@@ -45,29 +44,9 @@ def alone(fn):
 
 
 def run(fns) -> list:
-    """``[f() for f in fns]``: fns[1:] each on a thread of its own (when THREADS > 1), fns[0]
-    on the calling thread, each in a copy of the caller's context (numpy's error state). All
-    are finished before the first exception (in the order of fns) is raised."""
+    """``[f() for f in fns]``: :func:`headcheck._threads.run` (the pieces on threads, results in
+    order, errors after all finished), on the calling thread alone when THREADS is 1."""
     fns = list(fns)
-    if THREADS < 2 or len(fns) < 2:
+    if THREADS < 2:
         return [f() for f in fns]
-    out = [None] * len(fns)
-    err = [None] * len(fns)
-
-    def call(i, ctx=None):
-        try:
-            out[i] = ctx.run(fns[i]) if ctx is not None else fns[i]()
-        except BaseException as exc:  # noqa: BLE001 - re-raised below, in order
-            err[i] = exc
-
-    ths = [threading.Thread(target=call, args=(i, contextvars.copy_context()), name="headcheck-align", daemon=True)
-           for i in range(1, len(fns))]
-    for t in ths:
-        t.start()
-    call(0)
-    for t in ths:
-        t.join()
-    for e in err:
-        if e is not None:
-            raise e
-    return out
+    return _threads.run(fns)

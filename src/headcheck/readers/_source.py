@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._threads import cores
+from .._threads import cores, run
 from ..errors import InputError
 
 __all__ = ["Source", "open_source", "detect_format", "check_regular", "read_regular"]
@@ -230,14 +230,9 @@ def read_regular(path: str, threads: int | None = None) -> np.ndarray:
                 pos += k
             return pos - lo
 
-        if threads > 1 and n >= 1 << 22:
-            from concurrent.futures import ThreadPoolExecutor
-
-            edges = [n * k // threads for k in range(threads + 1)]
-            with ThreadPoolExecutor(threads) as ex:
-                got = sum(ex.map(lambda k: part(edges[k], edges[k + 1]), range(threads)))
-        else:
-            got = part(0, n)
+        parts = threads if n >= 1 << 22 else 1
+        edges = [n * k // parts for k in range(parts + 1)]
+        got = sum(run([lambda a=a, b=b: part(a, b) for a, b in zip(edges[:-1], edges[1:])]))
     except OSError as exc:
         raise InputError(path, f"read error: {exc.strerror or exc}") from None
     finally:

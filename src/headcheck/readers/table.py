@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import kernels
-from .._threads import cores
+from .._threads import cores, run
 from ..angles import to_deg, unit_factor
 from ..errors import InputError
 from ._bytes import (_POW10, _compact_lines, _digits_value, _rate_times, _rows_match, _strip, _wrap360,
@@ -585,13 +585,7 @@ def fixed_csv_file(src: Source, off: int, sep: str, names, columns):
                 out[:, r0:r0 + rows] = scratch[:, :rows]
             return True
 
-        if workers == 1:
-            ok = work(0)
-        else:
-            from concurrent.futures import ThreadPoolExecutor
-
-            with ThreadPoolExecutor(workers) as ex:
-                ok = all(list(ex.map(work, range(workers))))
+        ok = all(run([lambda w=w: work(w) for w in range(workers)]))
         if not ok:
             return None
         if os.fstat(fd).st_size != src.size:
