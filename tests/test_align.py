@@ -651,14 +651,6 @@ def test_offset_grid_never_coarser_than_the_regressor_span(monkeypatch):
 # --------------------------------------------------------------------------- pieces on two cores
 
 
-def _unsorted(lg, seed):
-    """The log with two neighbouring stamps swapped (the whole-array paths)."""
-    t = lg.t.copy()
-    i = int(np.random.default_rng(seed).integers(1, t.size - 1))
-    t[i - 1], t[i] = t[i], t[i - 1]
-    return log(t, lg.heading, lg.path)
-
-
 def _threads(mp, threads, block):
     """Cut even small inputs into ``threads`` pieces, with pairing blocks of ``block`` samples."""
     import headcheck.align as A
@@ -674,17 +666,16 @@ def _threads(mp, threads, block):
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 @given(st.integers(0, 10_000), st.sampled_from([{}, {"offset": "auto"}, {"offset": 0.37}, {"compensate_rate": False},
                                                 {"tolerance_s": 0.05, "max_gap_s": 2.0}]),
-       st.sampled_from([5, 64, 1 << 16]), st.sampled_from([2, 3]), st.booleans(), st.booleans())
+       st.sampled_from([5, 64, 1 << 16]), st.sampled_from([2, 3]), st.booleans())
 @settings(max_examples=80, deadline=None)
-def test_pieces_on_threads_equal_one_thread(seed, kw, block, threads, swap, unsorted):
+def test_pieces_on_threads_equal_one_thread(seed, kw, block, threads, swap):
     """align cut into pieces run on threads (the blocked pairing's two passes, the offset
     estimate's channels, interpolations and FFTs) gives the bits of one thread: gaps, rejected
-    claimants, duplicates, NaN headings, block edges at the cuts, unsorted stamps."""
+    claimants, duplicates, NaN headings, block edges at the cuts. (Unsorted stamps take the
+    whole-array path, which is not cut: test_blocked_numpy_path_equals_whole_array_path.)"""
     from headcheck.align import _par
 
     a, b = _hostile_pair(seed)
-    if unsorted:
-        a = _unsorted(a, seed)
     if swap:
         a, b = b, a
     out = {}
@@ -725,10 +716,10 @@ def test_cuts_never_split_claimants(monkeypatch):
         al1 = align(a, b)
     G = A._Geometry(a, b, a.t, a.heading, A.Prep(), None, None, 0.0)
     edges = A._cuts(G, ta.size)
-    assert len(edges) == 3 and edges[1] > 503  # past the 7 samples at ta[503]
+    assert edges == [0, 507, ta.size]  # past the 7 samples at ta[500] (indices 500-506)
     assert ta[edges[1] - 1] != ta[edges[1]]
     _same_alignment(align(a, b), al1)
-    assert al1.rejected["reference"]["unpaired"] >= 6 - 1  # the losers of the claimant rule
+    assert al1.rejected["tested"]["unpaired"] == 6  # the losers of the claimant rule
 
 
 def test_treesum_fed_at_positions_from_threads():
@@ -823,8 +814,9 @@ def test_stamps_that_mostly_repeat_are_refused_with_the_file_named(which):
     tt, tr = (bad, good) if which == "tested" else (good, bad)
     T = HeadingLog("T.csv", tt, np.linspace(0, 10, tt.size), "csv", "heading", tt.size)
     R = HeadingLog("R.csv", tr, np.linspace(0, 10, tr.size), "csv", "heading", tr.size)
-    with pytest.raises(InputError) as e:
-        align(T, R)
-    msg = str(e.value)
-    assert msg.startswith(("T.csv" if which == "tested" else "R.csv") + ":") and "median step" in msg
-    assert "\n" not in msg
+    for kw in ({}, {"offset": "auto"}, {"offset": 0.5}):  # before the offset estimate too
+        with pytest.raises(InputError) as e:
+            align(T, R, **kw)
+        msg = str(e.value)
+        assert msg.startswith(("T.csv" if which == "tested" else "R.csv") + ":") and "median step" in msg
+        assert "\n" not in msg

@@ -257,7 +257,8 @@ def test_checked_coarse_lags_keep_sokal_sum_or_fall_back_to_exact():
         np.testing.assert_allclose(ch[: K + 1], full[: K + 1], rtol=0, atol=1e-12 * full[0])
         if kept:
             assert np.max(np.abs(ch[K + 1 :] - full[K + 1 :])) > 0  # the block means were used
-            assert abs(wc.tau - wf.tau) < 0.05 * sd
+            assert abs(wc.tau - wf.tau) < 0.05 * sd  # (Bartlett's sd of tau: the estimate's own noise)
+            assert abs(wc.tau / wf.tau - 1) < 0.01  # and a fixed bound, independent of the check's rule
             assert wc.converged and abs(wc.window - wf.window) <= 1e-3 * wf.window
         else:
             assert abs(wu.tau / wf.tau - 1) > 0.1  # what the check prevents

@@ -986,10 +986,11 @@ def test_diagnose_on_two_threads_equals_the_serial_orders(monkeypatch, kind):
     elif kind == "constant":
         x = np.full(n, 0.25)
     segs = [(0, 70_000), (70_200, n)]
+    pkg = __import__("headcheck.diagnostics", fromlist=["_SecondThread"])
+    monkeypatch.setattr(pkg, "cores", lambda: 2)  # a worker thread even on a one-core machine
     threaded = [dg.diagnose(x, t, sigma_ref=0.005, segments=segs).to_dict() for _ in range(3)]
     if kind == "schuler":
         assert any(c["removed"] for c in threaded[0]["periodic"])
-    pkg = __import__("headcheck.diagnostics", fromlist=["_SecondThread"])
     for serial in (_Eager, _Late):
         monkeypatch.setattr(pkg, "_SecondThread", serial)
         ref = json.dumps(dg.diagnose(x, t, sigma_ref=0.005, segments=segs).to_dict())
@@ -1024,3 +1025,18 @@ def test_trend_acf_from_the_pieces_on_jittered_stamps_uses_the_grid_deviation(mo
     assert taken[-1] is None
     for k in direct:
         _assert_close(fast[k], direct[k], k)
+
+
+def test_time_step_of_a_run_with_a_nan_stamp_is_the_median_of_the_positive_steps():
+    """One NaN stamp: the step is np.median of the positive steps and the spread NaN (the fast
+    path for increasing stamps must not take a NaN step for a positive one)."""
+    from headcheck.diagnostics._run import _dt
+
+    t = 5.0 + np.arange(300) * 0.1
+    t[120] = np.nan
+    d = np.diff(t)
+    step, spread = _dt(t, [(0, t.size)])
+    assert step == float(np.median(d[d > 0])) and math.isnan(spread)
+    t2 = 5.0 + np.arange(300) * 0.1
+    d2 = np.diff(t2)
+    assert _dt(t2, [(0, t2.size)]) == (float(np.median(d2)), float(d2.max() - d2.min()))

@@ -222,6 +222,7 @@ def test_read_many_through_the_pool_equals_read_heading(tmp_path, monkeypatch, f
     a.write_text("\n".join(rows) + "\n")
     b.write_text("\n".join(clean_rows(1700)[::2]) + "\n")
     la, lb = read_many([(a, {}), (b, {})])
+    assert forks["merged"] > 0  # the pool's path was taken
     assert_same_log(la, one_piece(a, monkeypatch))
     assert_same_log(lb, one_piece(b, monkeypatch))
     assert la.first_bad == {"bad_checksum": [1001]}
@@ -254,3 +255,26 @@ def test_chunks_smaller_than_a_line(tmp_path, monkeypatch, forks):
     log = read_nmea(p, chunk_bytes=16)
     assert_same_log(log, one_piece(p, monkeypatch))
     assert log.lines == 300 and log.first_bad == {"bad_checksum": [151]}
+
+
+def test_a_piece_whose_parse_fails_apart_is_parsed_again_in_order(tmp_path, monkeypatch, forks):
+    """A piece parsed apart that raises (any error) is parsed again on the calling thread with
+    the real state, and the rest of the file sequentially: the log of the one-piece parse."""
+    p = tmp_path / "a.nmea"
+    rows = clean_rows(4000)
+    rows[2500] = rows[2500][:-1] + "Z"
+    p.write_text("\n".join(rows) + "\n")
+    calls = {"n": 0}
+    wrapped = R.nmea._fork_piece
+
+    def flaky(*a):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise RuntimeError("a worker failed")
+        return wrapped(*a)
+
+    monkeypatch.setattr(R.nmea, "_fork_piece", flaky)
+    got = read_heading(p)
+    assert calls["n"] >= 2 and forks["merged"] >= 1
+    assert_same_log(got, one_piece(p, monkeypatch))
+    assert got.first_bad == {"bad_checksum": [2501]}

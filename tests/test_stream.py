@@ -441,10 +441,11 @@ def test_live_aligner_auto_offset_applies_the_early_estimate():
 
 
 def test_sine_p_value_is_uniform_without_a_sinusoid_and_small_with_one():
-    """Under "no sinusoid" (white noise) P(p < q) = q, the chi^2_2 law of (A / sd)^2; with a
-    sinusoid of 4 noise sd the p is tiny. Monte Carlo, 600 series, fixed seed: the fraction below
-    0.05 within 3.5 binomial sd of 0.05."""
-    from headcheck._stream_stats import SineProjection, sine_p_value
+    """Under "no sinusoid" (white noise) P(p < q) = q, the chi^2_2 law of the Wald statistic of
+    the two fitted components; with a sinusoid of 0.2 noise sd over 5 periods p is tiny; a span
+    shorter than one period gives no p. Monte Carlo, 600 series, fixed seed: each fraction within
+    3.5 binomial sd of q."""
+    from headcheck._stream_stats import SineProjection
 
     rng = np.random.default_rng(11)
     t = np.arange(3000.0)
@@ -452,15 +453,16 @@ def test_sine_p_value_is_uniform_without_a_sinusoid_and_small_with_one():
     for _ in range(600):
         sp = SineProjection(600.0)
         sp.add(rng.standard_normal(t.size), t)
-        amp, sd, _, _ = sp.fit(1.0)
-        ps.append(sine_p_value(amp, sd))
+        ps.append(sp.fit(1.0)[4])
     ps = np.array(ps)
     for q in (0.05, 0.2, 0.5):
         assert abs(np.mean(ps < q) - q) <= 3.5 * np.sqrt(q * (1 - q) / ps.size)
     sp = SineProjection(600.0)
     sp.add(0.2 * np.sin(2 * np.pi * t / 600.0) + rng.standard_normal(t.size), t)
-    assert sine_p_value(*sp.fit(1.0)[:2]) < 1e-6
-    assert np.isnan(sine_p_value(1.0, 0.0))
+    assert sp.fit(1.0)[4] < 1e-6
+    sp = SineProjection(5000.0)  # 0.6 periods
+    sp.add(0.2 * np.sin(2 * np.pi * t / 5000.0) + rng.standard_normal(t.size), t)
+    assert np.isnan(sp.fit(1.0)[4])
 
 
 def _schuler_pair(d, amp, seed):

@@ -24,11 +24,12 @@ def test_diagnose_on_one_thread_equals_two(monkeypatch):
     """With one core every diagnostics job runs on the calling thread: the same numbers."""
     rng = np.random.default_rng(7)
     n = 40_000
-    t = np.arange(n) * 0.1
+    t = np.arange(n) * 0.5  # 3.9 Schuler periods: the sinusoid is removed, the law runs on the worker
     x = 0.02 * np.sin(2 * np.pi * t / 5064.0) + 0.01 * rng.standard_normal(n)
     x = np.convolve(x, np.ones(5) / 5, mode="same")  # correlated
     monkeypatch.setattr(diagnostics, "cores", lambda: 2)
     two = diagnostics.diagnose(x, t, sigma_ref=0.005).to_dict()
+    assert any(c["removed"] for c in two["periodic"])
     started = []
     real = diagnostics.ThreadPoolExecutor
     monkeypatch.setattr(diagnostics, "ThreadPoolExecutor", lambda *a, **k: started.append(1) or real(*a, **k))

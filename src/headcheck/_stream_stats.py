@@ -217,20 +217,6 @@ class AllanPyramid:
         return taus, adev, self.cnt[ok].copy()
 
 
-def sine_p_value(amplitude: float, amplitude_sd: float) -> float:
-    """p of "no sinusoid" for a fitted amplitude and its sd: under it the two fitted components
-    are ~N(0, sd^2) each, so (A / sd)^2 ~ chi^2_2 and p = exp(-(A / sd)^2 / 2) (NaN without an sd).
-
-    Examples
-    --------
-    >>> round(sine_p_value(3.0, 1.0), 4)   # chi2(2).sf(9)
-    0.0111
-    """
-    if not amplitude_sd > 0 or not math.isfinite(amplitude):
-        return float("nan")
-    return math.exp(-0.5 * (amplitude / amplitude_sd) ** 2)
-
-
 class SineProjection:
     """Least squares x ~ a + b cos(w t) + c sin(w t) from streamed sums (t relative to the
     first time fed; x relative to its first value)."""
@@ -243,6 +229,7 @@ class SineProjection:
         self.yy = 0.0
         self.n = 0
         self.t0 = None
+        self.t1 = None
         self.c = None
 
     def add(self, x, t) -> None:
@@ -258,17 +245,21 @@ class SineProjection:
         self.Xty += X @ y
         self.yy += float(y @ y)
         self.n += x.size
+        self.t1 = float(t[-1])
 
     def fit(self, tau: float = 1.0):
-        """(amplitude, amplitude_sd, phase_rad, residual_var); the sd from the residual
-        variance times the integrated time ``tau`` of x (1: white)."""
+        """(amplitude, amplitude_sd, phase_rad, residual_var, p_value); the sd from the residual
+        variance times the integrated time ``tau`` of x (1: white). p_value: of "no sinusoid",
+        the Wald statistic W = (b, c) cov^-1 (b, c)^T ~ chi^2_2 under it, p = exp(-W / 2); NaN
+        when the data span less than one period (a sinusoid cannot be told from a trend there,
+        as in the in-memory detection)."""
         nan = float("nan")
         if self.n < 4:
-            return nan, nan, nan, nan
+            return nan, nan, nan, nan, nan
         try:
             inv = np.linalg.inv(self.XtX)
         except np.linalg.LinAlgError:
-            return nan, nan, nan, nan
+            return nan, nan, nan, nan, nan
         beta = inv @ self.Xty
         rss = max(self.yy - float(beta @ self.Xty), 0.0)
         s2 = rss / (self.n - 3)
@@ -280,4 +271,8 @@ class SineProjection:
             sd = math.sqrt(max(float(g @ cov @ g), 0.0))
         else:
             sd = math.sqrt(max(float(np.trace(cov)) / 2.0, 0.0))
-        return amp, sd, math.atan2(c, b), s2
+        p = nan
+        if self.t1 - self.t0 >= self.period_s and s2 > 0:
+            bc = np.array([b, c])
+            p = math.exp(-0.5 * float(bc @ np.linalg.solve(cov, bc)))
+        return amp, sd, math.atan2(c, b), s2, p

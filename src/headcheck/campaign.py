@@ -1109,11 +1109,12 @@ def analyze_run(spec: RunSpec, cfg: CampaignConfig, progress=_noop, cache=None) 
         from .diagnostics import DETECTION_ALPHA
         from .stats.intervals import DofParts
 
-        # a Schuler oscillation the streaming projection detects (at the in-memory detection
-        # level) is a random-amplitude part of D~_x, ~2 dof whatever n is, as in memory; n_eff is
-        # of x with the oscillation in it (smaller than the residual's): both conservative
+        # a Schuler oscillation the streaming projection detects (its own Wald test, at the
+        # in-memory tests' level) is a random-amplitude part of D~_x, ~2 dof whatever n is, as in
+        # memory; n_eff is of x with the oscillation in it (smaller than the residual's): both
+        # conservative
         pv = ()
-        if sd.schuler_p_value < DETECTION_ALPHA and math.isfinite(sd.schuler_amplitude):
+        if sd.schuler_p_value < DETECTION_ALPHA:  # (False for NaN: a run shorter than one period)
             a = sd.schuler_amplitude * f  # deg -> units
             pv = (a * a / 2.0,)
             stream_notes.append(

@@ -151,9 +151,10 @@ class StreamDiagnostics:
         Least-squares sinusoid of x at the Schuler period (deg); the sd is the white-noise sd
         scaled by tau_x.
     schuler_p_value : float
-        p of "no oscillation at the Schuler period": (A / sd)^2 ~ chi^2_2 under it (the two
-        components' sum of squares), p = exp(-(A / sd)^2 / 2). tau_x is that of x with the
-        oscillation in it, so sd is too large and the test conservative.
+        p of "no oscillation at the Schuler period": the Wald statistic of the two fitted
+        components, chi^2_2 under it, p = exp(-W / 2); NaN for a run shorter than one period.
+        tau_x is that of x with the oscillation in it, so the covariance is too large and the
+        test conservative.
     left_out : tuple of str
         The diagnostics of the in-memory path that streaming does not compute, with why.
     """
@@ -648,7 +649,6 @@ class _Diag:
         self.allan.add(x, new_segment)
 
     def result(self, mom: Moments, pair_rate: float) -> StreamDiagnostics:
-        from ._stream_stats import sine_p_value
         from .stats.autocorr import initial_sequence, variance_time
 
         self.flush()
@@ -667,7 +667,7 @@ class _Diag:
         var = mom.var if n > 1 else nan
         var_dx = (mu4 - mu2 * mu2) / n * tau_var if n > 1 else nan
         taus, adev, cnt = self.allan.result(pair_rate) if pair_rate > 0 else (np.zeros(0),) * 3
-        amp, amp_sd, ph, _ = self.sine.fit(tau_x if math.isfinite(tau_x) else 1.0)
+        amp, amp_sd, ph, _, amp_p = self.sine.fit(tau_x if math.isfinite(tau_x) else 1.0)
         return StreamDiagnostics(
             n=n, max_lag=int(self.lags.L), autocovariance=g, tau_x=tau_x, n_eff=n / tau_x if tau_x > 0 else nan,
             tau_var=tau_var, var_dx=float(var_dx), var_dx_iid=2.0 * var * var / n if n > 1 else nan,
@@ -675,7 +675,7 @@ class _Diag:
             allan_taus_s=tuple(taus.tolist()), allan_adev=tuple(adev.tolist()),
             allan_count=tuple(int(c) for c in cnt), schuler_period_s=self.sine.period_s, schuler_amplitude=amp,
             schuler_amplitude_sd=amp_sd, schuler_phase_rad=ph, left_out=LEFT_OUT,
-            schuler_p_value=sine_p_value(amp, amp_sd))
+            schuler_p_value=amp_p)
 
     def block_summary(self) -> BlockSummary:
         B, n, mean, m2 = self.blocks.summary()

@@ -203,6 +203,11 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
     if isinstance(offset, str) and offset not in ("none", "auto"):
         raise ValueError(f"offset must be 'none', 'auto' or seconds, got {offset!r}")
     prep = Prep()
+    for log in (tested, reference):  # the period is the unit of the tolerance, gap and offset rules
+        p = prep.period(log.t)  # (the offset estimate's, cached)
+        if not (p > 0 and math.isfinite(p)):
+            raise InputError(log.path, f"the median step of the time stamps is {p:g} s: most stamps repeat or "
+                             "do not increase (drop duplicate stamps first, as the readers do)")
 
     def estimate():
         try:
@@ -262,10 +267,6 @@ class _Geometry:
         tr = reference.t
         self.shift = shift
         self.p_t, self.p_r = prep.period(tt, shift), prep.period(tr)
-        for log, p in ((tested, self.p_t), (reference, self.p_r)):
-            if not (p > 0 and math.isfinite(p)):  # the period is the unit of every rule below
-                raise InputError(log.path, f"the median step of the time stamps is {p:g} s: most stamps repeat or "
-                                 "do not increase (drop duplicate stamps first, as the readers do)")
         self.slow_is_tested = self.p_t > self.p_r
         p_fast, p_slow = (self.p_r, self.p_t) if self.slow_is_tested else (self.p_t, self.p_r)
         self.tol = pairing.tolerance(p_fast, tolerance_s)

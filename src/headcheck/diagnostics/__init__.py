@@ -32,6 +32,7 @@ in ``docs/diagnostics.md``. The functions named like their module (``stationarit
 
 from __future__ import annotations
 
+import contextvars
 import math
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -41,7 +42,7 @@ import numpy as np
 from .._threads import cores
 from ..errors import HeadcheckError
 from ..stats.autocorr import SOKAL_C
-from ._run import Run, asdict
+from ._run import DETECTION_ALPHA, Run, asdict
 from .allan import AllanResult, allan
 from .homogeneity import BETWEEN_RUNS, Homogeneity, homogeneity
 from .law import ErrorLaw, error_law
@@ -61,9 +62,6 @@ __all__ = [
 
 #: A run shorter than this many Schuler periods cannot tell a Schuler oscillation from noise.
 MIN_SCHULER_PERIODS = 3
-#: Level of the detection (periodic components) and stationarity tests of :func:`diagnose`; the
-#: streaming analysis detects its Schuler projection at the same level.
-DETECTION_ALPHA = 0.01
 #: Warn about correlated samples when the correlation-aware sd of D~_x exceeds the iid one by
 #: this factor (20 %).
 CORRELATION_WARN_INFLATION = 1.2
@@ -148,7 +146,7 @@ class _SecondThread:
         if self._pool is None:
             fut = Future()  # never started: result() runs it
         else:
-            fut = self._pool.submit(fn, *args)
+            fut = self._pool.submit(contextvars.copy_context().run, fn, *args)  # the caller's numpy error state
         self._calls[fut] = (fn, args)
         return fut
 

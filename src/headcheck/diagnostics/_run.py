@@ -18,6 +18,10 @@ from ..stats import Moments
 from ..stats.autocorr import COARSE_BLOCKS, autocovariance
 from ..stats.steps import median_step
 
+#: Level of the detection (periodic components), stationarity, law and homogeneity tests (the
+#: default of every check and of diagnose; the streaming Schuler projection is detected at it too).
+DETECTION_ALPHA = 0.01
+
 #: The autocovariances are computed up to lag max(MIN_MAX_LAG, n / MAX_LAG_DIVISOR) (lazily,
 #: see stats.autocorr): a quarter of the run, as in the usual lag-window practice, but at least
 #: 1000 lags so that short runs with long correlations still find their window.
@@ -207,12 +211,14 @@ def _dt(t, segs) -> tuple[float, float]:
     place)."""
     if len(segs) == 1:
         a, b = segs[0]
-        lo, hi = math.inf, -math.inf
+        los, his = [], []
         buf = np.empty(min(CHUNK, b - a - 1))
         for c0, c1 in chunks([(a, b - 1)]):
             st = np.subtract(t[c0 + 1 : c1 + 1], t[c0:c1], out=buf[: c1 - c0])
-            lo, hi = min(lo, float(st.min())), max(hi, float(st.max()))
-        if lo > 0:  # (False for NaN stamps too)
+            los.append(st.min())
+            his.append(st.max())
+        lo, hi = float(np.min(los)), float(np.max(his))  # (np.min keeps a NaN step: lo > 0 is False)
+        if lo > 0 and math.isfinite(hi):
             return median_step(t[a:b]), hi - lo
     d = np.concatenate([np.diff(t[a:b]) for a, b in segs]) if len(segs) > 1 else \
         np.diff(t[segs[0][0] : segs[0][1]])

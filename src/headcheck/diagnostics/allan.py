@@ -8,7 +8,6 @@ samples become nearly independent).
 from __future__ import annotations
 
 import math
-import warnings as _warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -168,8 +167,7 @@ def allan(x, rate, *, segments=None) -> AllanResult:
         return AllanResult(rate=float(rate), n_used=int(seg.size), taus=(), adev=(), adev_err=(),
                            slopes=(), noise_types=(), correlation_time_s=nan, decimation_s=nan,
                            skipped=True, reason=why)
-    with _warnings.catch_warnings():
-        _warnings.simplefilter("ignore")
+    with np.errstate(all="ignore"):  # (thread-local, unlike warnings.catch_warnings: allan runs beside other checks)
         taus, ad, ade, _ = _oadev_freq(seg, float(rate), mean)
     taus, ad, ade = (np.asarray(v, dtype=float) for v in (taus, ad, ade))
     ok = np.isfinite(ad) & (ad > 0)

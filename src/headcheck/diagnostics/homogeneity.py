@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import HeadcheckError
 from ._dist import chi2_sf
-from ._run import asdict
+from ._run import DETECTION_ALPHA, asdict
 
 __all__ = ["Homogeneity", "homogeneity", "BETWEEN_RUNS"]
 
@@ -58,7 +58,7 @@ class Homogeneity:
                 f"{self.p_means:.3g}, p_var={self.p_var:.3g})")
 
 
-def homogeneity(runs, *, alpha=0.01) -> Homogeneity:
+def homogeneity(runs, *, alpha=DETECTION_ALPHA) -> Homogeneity:
     """Are the runs alike? Means (variant 2 vs 3) and the spread of D~_x.
 
     Parameters

@@ -15,7 +15,7 @@ import numpy as np
 from ..errors import HeadcheckError
 from ..stats.autocorr import LAZY_LAGS, sokal_need, sokal_window
 from ._dist import norm_isf, normaltest_p
-from ._run import Run, asdict, chunks
+from ._run import DETECTION_ALPHA, Run, asdict, chunks
 
 __all__ = ["ErrorLaw", "error_law", "MODEL_NAME"]
 
@@ -126,7 +126,7 @@ def _tested_law(g_t, g_t_sd, zc):
                          f"the normal (0) nor the uniform (-1.2) law; use the empirical model (15).")
 
 
-def error_law(x, *, sigma_ref, reference_law="normal", segments=None, alpha=0.01) -> ErrorLaw:
+def error_law(x, *, sigma_ref, reference_law="normal", segments=None, alpha=DETECTION_ALPHA) -> ErrorLaw:
     """Kurtosis of x, implied law of the tested error and the recommended model.
 
     Uses the general form (beyond the paper, see models.py)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._dist import chi2_isf, chi2_sf, f_sf, welch_density
-from ._run import Run, asdict
+from ._run import DETECTION_ALPHA, Run, asdict
 
 __all__ = ["SCHULER_PERIOD_S", "DAILY_PERIOD_S", "WAVE_BAND_S", "PeriodicComponent",
            "periodic_components", "RANDOM_AMPLITUDE_DOF"]
@@ -109,7 +109,7 @@ def _wls_sine(tb, xb, wb, freqs, T, t_mid):
     return coef, np.einsum("ti,i->t", X, coef)
 
 
-def periodic_components(x, t=None, *, segments=None, alpha=0.01, candidates=None,
+def periodic_components(x, t=None, *, segments=None, alpha=DETECTION_ALPHA, candidates=None,
                         include_insignificant=False) -> list[PeriodicComponent]:
     """Detect Schuler / daily oscillations and sea-wave lines in one run.
 

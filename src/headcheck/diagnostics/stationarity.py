@@ -16,7 +16,7 @@ import numpy as np
 from ..stats.autocorr import (LAZY_LAGS, combine_needs, fast_len, geyer_need, initial_sequence,
                               sokal_need, sokal_window)
 from ._dist import chi2_sf, norm_sf
-from ._run import Run, asdict, chunks, max_lag, periods_of
+from ._run import DETECTION_ALPHA, Run, asdict, chunks, max_lag, periods_of
 from ._unitroot import adf_level, kpss_level
 from .variance import RESIDUAL_COARSE, RESIDUAL_EXACT_LAGS
 
@@ -109,7 +109,7 @@ class Stationarity:
                    p_kpss=nan, p_adf=nan, decimation=0, skipped=True, reason=reason)
 
 
-def stationarity(x, t=None, *, segments=None, n_segments=N_SEGMENTS, alpha=0.01, remove=None,
+def stationarity(x, t=None, *, segments=None, n_segments=N_SEGMENTS, alpha=DETECTION_ALPHA, remove=None,
                  unit_root_tests=True) -> Stationarity:
     """Test one run for constant mean, constant variance and no linear trend.
 

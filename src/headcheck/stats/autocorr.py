@@ -308,9 +308,10 @@ def _coarse_checked(g, d, segs, K, full, shift, blocks, tol):
     check on the exact lags g[0..K].
 
     The block means smooth gamma by a triangle of half-width b and the lags between block lags
-    are interpolated: a component of gamma oscillating over P lags keeps a share ~1 - 0.2
-    (2 pi b / P)^2 of its rho^2 -- the same share at every lag (a linear filter of gamma), so the
-    error of a sum of rho^2 over long lags shows on the lags the exact range already holds. The
+    are interpolated: a component of gamma oscillating over P lags keeps ~1 - 0.2 (2 pi b / P)^2
+    of its amplitude, so ~1 - 0.4 (2 pi b / P)^2 of its rho^2 -- the same share at every lag (a
+    linear filter of gamma), so the error of a sum of rho^2 over long lags shows on the lags the
+    exact range already holds. The
     coarse grid is therefore also computed on (K/2, K] and its sum of rho^2 there compared with
     the exact one: the block-mean lags are kept only when the relative difference is at most
     ``tol`` sqrt(2 (2K + 1) / N), tol times the relative sd of Sokal's sum tau(K) (Bartlett; the
