@@ -16,8 +16,13 @@ from .. import _threads
 __all__ = ["THREADS", "MIN_ELEMENTS", "pieces", "alone", "run"]
 
 
-#: Pieces run at once (headcheck._threads.cores(), at most 2); 1: every :func:`run` is a loop.
-THREADS = max(1, min(2, _threads.cores()))
+#: Pieces run at once: None = headcheck._threads.cores() at each call, at most 2 (so
+#: HEADCHECK_THREADS set after import holds here as in _threads.run); an int fixes it (tests).
+THREADS: int | None = None
+
+
+def _threads_now() -> int:
+    return max(1, min(2, _threads.cores())) if THREADS is None else THREADS
 
 #: Elements below which the callers do not cut their work (a thread costs ~0.1 ms).
 MIN_ELEMENTS = 1 << 18
@@ -29,7 +34,8 @@ _local = threading.local()
 def pieces(n: int) -> int:
     """Into how many pieces to cut work on n elements: THREADS, or 1 below MIN_ELEMENTS or
     on a thread that runs :func:`alone`."""
-    return THREADS if n >= MIN_ELEMENTS and THREADS > 1 and not getattr(_local, "alone", False) else 1
+    k = _threads_now()
+    return k if n >= MIN_ELEMENTS and k > 1 and not getattr(_local, "alone", False) else 1
 
 
 def alone(fn):
@@ -47,6 +53,6 @@ def run(fns) -> list:
     """``[f() for f in fns]``: :func:`headcheck._threads.run` (the pieces on threads, results in
     order, errors after all finished), on the calling thread alone when THREADS is 1."""
     fns = list(fns)
-    if THREADS < 2:
+    if _threads_now() < 2:
         return [f() for f in fns]
     return _threads.run(fns)

@@ -336,14 +336,13 @@ def _last_newline(a: np.ndarray, end: int) -> int:
     return -1
 
 
-def _iter_file_chunks(path: "str | Source", chunk_bytes=CHUNK_BYTES, counted: list | None = None,
+def _iter_file_chunks(path: "str | Source", chunk_bytes=CHUNK_BYTES,
                       count_lines: bool = True) -> Iterator[tuple[np.ndarray, int]]:
     """Yield (uint8 array of complete lines, number of lines before it) of the UTF-8 text of a
     log (decompressed and decoded, see :class:`~headcheck.readers._source.Source`).
 
-    With ``counted`` (a list), the consumer appends the number of newlines of each chunk it
-    processed before asking for the next one, which saves a pass over the bytes; with
-    ``count_lines=False`` the lines are not counted (the number yielded is 0)."""
+    With ``count_lines=False`` the lines are not counted (the number yielded is 0): for a
+    consumer that counts them as it parses, which saves a pass over the bytes."""
     lines_before = 0
     src = path if isinstance(path, Source) else open_source(path)
     total_read = 0
@@ -370,9 +369,7 @@ def _iter_file_chunks(path: "str | Source", chunk_bytes=CHUNK_BYTES, counted: li
                 continue
             arr = data[:k + 1]
             yield arr, lines_before
-            if counted:
-                lines_before += counted.pop()
-            elif count_lines:
+            if count_lines:
                 lines_before += int(np.count_nonzero(arr == 10))
             carry = data[k + 1:total].tobytes()
             del arr, data

@@ -68,15 +68,13 @@ class HeadingChunks:
         key = None
         sentence = self.kw["sentence"]
         prev_max = -np.inf
-        counted: list = []
         scan = NmeaScan(path=self.path)  # the stamp form and a record's stamp carry across chunks
-        for buf, before in _iter_file_chunks(self._src, self.chunk_bytes, counted):
+        for buf, _ in _iter_file_chunks(self._src, self.chunk_bytes, count_lines=False):
             accs: dict[str, KeyAcc] = {}
             bad = Tally()
-            k = nmea_chunk(buf, before, self.kw["allow_missing_checksum"], accs, bad,
+            k = nmea_chunk(buf, self.lines, self.kw["allow_missing_checksum"], accs, bad,
                             self.skipped, only_key=key, ctx=scan)
-            self.lines += k
-            counted.append(k)
+            self.lines += k  # (the lines before the next chunk)
             self.tally.merge(bad)
             if key is None:
                 if not accs:
