@@ -49,3 +49,28 @@ def test_run_keeps_order_and_uses_threads_only_with_cores(monkeypatch):
         assert [i for i, _ in got] == [0, 1, 2]
         assert got[0][1] == main
         assert any(tid != main for _, tid in got[1:]) is expect_other
+
+
+def test_one_blas_thread_before_numpy_keeps_the_users_count():
+    """The command line sets one BLAS thread before numpy loads, where the user has set none."""
+    import subprocess
+    import sys as _sys
+
+    code = ("import os, sys, contextlib, io\n"
+            "from headcheck.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    main(['risk', '--n', '50', '--k', '2', '--mu', '1.2'])\n"
+            "print(os.environ['OPENBLAS_NUM_THREADS'], os.environ['MKL_NUM_THREADS'], 'numpy' in sys.modules)")
+    env = {k: v for k, v in os.environ.items() if k not in _threads.BLAS_ENV}
+    out = subprocess.run([_sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.split() == ["1", "1", "True"]
+    env["OPENBLAS_NUM_THREADS"] = "2"
+    out = subprocess.run([_sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.split() == ["2", "1", "True"]
+
+
+def test_one_blas_thread_does_nothing_once_numpy_is_loaded():
+    import numpy  # noqa: F401  (loaded: a BLAS count set now would change nothing)
+
+    environ = {}
+    assert _threads.one_blas_thread(environ) == [] and environ == {}

@@ -7,15 +7,22 @@ several cores. The count is the cores this process may run on (its CPU affinity,
 or ``taskset`` sets it), or ``HEADCHECK_THREADS`` when set (``1``: everything on the calling
 thread, e.g. on a shared machine). The numbers never depend on it: the pieces are merged in
 order (the tests compare one thread with several).
+
+BLAS is not among those threads: headcheck's BLAS calls are small (the sinusoid fits' few
+regressors), and an OpenBLAS pool -- numpy and scipy each load one -- spins its threads for a while
+after loading and after each call, on the cores headcheck's own threads use (measured on the 12 h
+pair on 2 cores: 1.72 s of CPU instead of 2.09 s for the whole `analyze`). So the command line
+starts with one BLAS thread (:func:`one_blas_thread`) unless the user set the count.
 """
 
 from __future__ import annotations
 
 import contextvars
 import os
+import sys
 import threading
 
-__all__ = ["cores", "run", "ENV"]
+__all__ = ["cores", "run", "one_blas_thread", "ENV", "BLAS_ENV"]
 
 #: Environment variable that overrides the thread count (a positive integer).
 ENV = "HEADCHECK_THREADS"
@@ -42,6 +49,26 @@ def cores() -> int:
         return len(os.sched_getaffinity(0)) or 1
     except (AttributeError, OSError):
         return os.cpu_count() or 1
+
+
+#: The BLAS libraries' thread-count variables (OpenBLAS, as numpy's and scipy's wheels ship it; MKL).
+BLAS_ENV = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def one_blas_thread(environ=None) -> list[str]:
+    """Set the BLAS thread counts to 1 where the user has not set them; returns the names set.
+
+    For a process, not a library, and only before numpy is loaded (a BLAS library reads them
+    when it loads): the command line calls it first. With numpy already loaded it does nothing
+    (it would change no thread count, only what child processes inherit).
+    """
+    environ = os.environ if environ is None else environ
+    if "numpy" in sys.modules:
+        return []
+    done = [name for name in BLAS_ENV if not environ.get(name, "").strip()]
+    for name in done:
+        environ[name] = "1"
+    return done
 
 
 def run(fns) -> list:

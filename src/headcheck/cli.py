@@ -881,6 +881,9 @@ def _dispatch(argv):
     if args.command is None:
         parser.print_usage(sys.stderr)
         return 2
+    from ._lazy import defer_numpy_tools
+
+    defer_numpy_tools()  # ~0.1 s off scipy.special's import (headcheck._lazy)
     if getattr(args, "analyze", False):
         return cmd_analyze(args, run_groups)
     if args.command == "watch":
@@ -903,6 +906,9 @@ def _stdout_failed(e: OSError) -> int:
 
 
 def main(argv=None):
+    from ._threads import one_blas_thread
+
+    one_blas_thread()  # before numpy loads: headcheck's threads, not BLAS's (headcheck._threads)
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         try:
