@@ -549,11 +549,12 @@ def test_exact_helpers_equal_numpy(seed, shift):
         assert np.array_equal(_fast.unwrap_take(h, J, idx, inc).view(np.uint64), u[idx].view(np.uint64))
     qs = np.sort(q[:-1])
     want = np.interp(qs, t, u)
-    for chunk in (offset._INTERP_CHUNK, 7):  # whole, and in pieces
+    for chunk, parts in ((offset._INTERP_CHUNK, 1), (7, 1), (7, 3)):  # whole, in chunks, in parts at once
         mp = pytest.MonkeyPatch()
         mp.setattr(offset, "_INTERP_CHUNK", chunk)
+        mp.setattr(offset._par, "THREADS", 2)
         try:
-            got = offset.interp_unwrapped(qs, t, h, J, increasing=True)
+            got = offset.interp_unwrapped(qs, t, h, J, increasing=True, parts=parts)
         finally:
             mp.undo()
         assert np.array_equal(np.isnan(got), np.isnan(want))
@@ -715,9 +716,10 @@ def test_cuts_never_split_claimants(monkeypatch):
         m.setattr(_par, "THREADS", 1)
         al1 = align(a, b)
     G = A._Geometry(a, b, a.t, a.heading, A.Prep(), None, None, 0.0)
-    edges = A._cuts(G, ta.size)
+    edges, f_firsts = A._cuts(G, ta.size)
     assert edges == [0, 507, ta.size]  # past the 7 samples at ta[500] (indices 500-506)
     assert ta[edges[1] - 1] != ta[edges[1]]
+    assert f_firsts == [0, int(np.argmin(np.abs(tb - ta[507])))]  # the nearest faster sample of the edge
     _same_alignment(align(a, b), al1)
     assert al1.rejected["tested"]["unpaired"] == 6  # the losers of the claimant rule
 

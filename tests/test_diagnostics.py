@@ -998,6 +998,43 @@ def test_diagnose_on_two_threads_equals_the_serial_orders(monkeypatch, kind):
             assert json.dumps(d) == ref, serial.__name__
 
 
+def test_run_cached_is_made_once_for_two_threads():
+    """Two threads asking a Run for the same item: one makes it, the other waits for it and
+    gets the same object; a maker that raises keeps nothing (the next asker makes it)."""
+    import threading
+
+    from headcheck.diagnostics._run import Run
+
+    run = Run(np.arange(10.0))
+    calls, inside, release = [], threading.Event(), threading.Event()
+
+    def make():
+        calls.append(threading.current_thread().name)
+        inside.set()
+        release.wait(5.0)  # the second thread asks meanwhile
+        return object()
+
+    got = {}
+    first = threading.Thread(target=lambda: got.update(a=run.cached("k", make)))
+    second = threading.Thread(target=lambda: got.update(b=run.cached("k", make)))
+    first.start()
+    assert inside.wait(5.0)
+    second.start()
+    second.join(0.1)
+    assert second.is_alive()  # waiting for the first thread's item
+    release.set()
+    first.join(5.0)
+    second.join(5.0)
+    assert len(calls) == 1 and got["a"] is got["b"] is run.cached("k", make)
+
+    def fail():
+        raise ValueError("degenerate")
+
+    with pytest.raises(ValueError):
+        run.cached("j", fail)
+    assert run.cached("j", lambda: 3) == 3
+
+
 def test_trend_acf_from_the_pieces_on_jittered_stamps_uses_the_grid_deviation(monkeypatch):
     """Stamps 0.1 s apart with +-0.1 ms jitter and a real trend: the jitter bound by the steps'
     spread (k x 0.4 ms) refuses the derived trend autocovariance, the bound by the stamps'

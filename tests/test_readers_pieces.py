@@ -259,7 +259,8 @@ def test_chunks_smaller_than_a_line(tmp_path, monkeypatch, forks):
 
 def test_a_piece_whose_parse_fails_apart_is_parsed_again_in_order(tmp_path, monkeypatch, forks):
     """A piece parsed apart that raises (any error) is parsed again on the calling thread with
-    the real state, and the rest of the file sequentially: the log of the one-piece parse."""
+    the real state: the log of the one-piece parse. The scan state is still independent after
+    it, so the pieces after it are still parsed apart and merged."""
     p = tmp_path / "a.nmea"
     rows = clean_rows(4000)
     rows[2500] = rows[2500][:-1] + "Z"
@@ -275,6 +276,7 @@ def test_a_piece_whose_parse_fails_apart_is_parsed_again_in_order(tmp_path, monk
 
     monkeypatch.setattr(R.nmea, "_fork_piece", flaky)
     got = read_heading(p)
-    assert calls["n"] >= 2 and forks["merged"] >= 1
+    assert calls["n"] == len(cut_lines(p.read_bytes())) > 20  # every piece after the first went to the pool
+    assert forks["merged"] == forks["apart"] == calls["n"] - 1  # all but the failed one merged
     assert_same_log(got, one_piece(p, monkeypatch))
     assert got.first_bad == {"bad_checksum": [2501]}

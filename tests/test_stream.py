@@ -166,6 +166,33 @@ def test_offset_estimate_near_truth_with_batch_means_sd(pairs):
     assert sr.sync_variance > 0.5 * sr.moments.var
 
 
+def test_offset_worker_does_not_cut_its_estimate(pairs, monkeypatch):
+    """The streaming offset worker runs beside the reading and pairing: like align's offset
+    thread it does not cut its estimate into pieces (headcheck.align.offset.alone), and the
+    estimate is that of one thread."""
+    import threading
+
+    from headcheck.align import _par
+    from headcheck.align import offset as O
+
+    pa, pb = pairs["offset"]
+    one = stream_moments(pa, pb, chunk_bytes=65536, offset_block_s=150.0)
+    seen = []
+    original = O.estimate_offset_arrays
+
+    def spy(*a, **kw):
+        seen.append((threading.current_thread().name.startswith("headcheck-offset-blocks"), _par.pieces(1 << 30)))
+        return original(*a, **kw)
+
+    monkeypatch.setattr(_par, "MIN_ELEMENTS", 1)
+    monkeypatch.setattr(_par, "THREADS", 2)
+    monkeypatch.setattr(O, "estimate_offset_arrays", spy)
+    cut = stream_moments(pa, pb, chunk_bytes=65536, offset_block_s=150.0)
+    # uncut on the worker (every block but the last), cut on the calling thread (the last one)
+    assert {k for w, k in seen if w} == {1} and {k for w, k in seen if not w} == {2}
+    assert (cut.time_offset_s, cut.time_offset_sd_s) == (one.time_offset_s, one.time_offset_sd_s)
+
+
 def test_offset_auto_applies_the_estimate(pairs):
     pa, pb = pairs["offset"]
     none = stream_moments(pa, pb, chunk_bytes=65536, offset_block_s=150.0)

@@ -74,3 +74,18 @@ def test_one_blas_thread_does_nothing_once_numpy_is_loaded():
 
     environ = {}
     assert _threads.one_blas_thread(environ) == [] and environ == {}
+
+
+def test_run_ranges_cover_the_range_evenly_and_in_order():
+    from hypothesis import given, settings, strategies as st
+
+    @settings(max_examples=200, deadline=None)
+    @given(st.integers(0, 10**7), st.integers(1, 8))
+    def check(n, parts):
+        got = _threads.run_ranges(lambda a, b: (a, b), n, parts)
+        assert len(got) == parts and got[0][0] == 0 and got[-1][1] == n
+        assert all(b0 == a1 for (_, b0), (a1, _) in zip(got[:-1], got[1:]))
+        sizes = [b - a for a, b in got]
+        assert max(sizes) - min(sizes) <= 1
+
+    check()

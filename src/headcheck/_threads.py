@@ -22,7 +22,7 @@ import os
 import sys
 import threading
 
-__all__ = ["cores", "run", "one_blas_thread", "ENV", "BLAS_ENV"]
+__all__ = ["cores", "run", "run_ranges", "one_blas_thread", "ENV", "BLAS_ENV"]
 
 #: Environment variable that overrides the thread count (a positive integer).
 ENV = "HEADCHECK_THREADS"
@@ -106,3 +106,17 @@ def run(fns) -> list:
         if e is not None:
             raise e
     return out
+
+
+def run_ranges(fn, n: int, parts: int) -> list:
+    """``fn(a, b)`` over ``parts`` consecutive ranges [a, b) of equal size (+-1) covering [0, n),
+    by :func:`run`: the even split of headcheck's pieces.
+
+    Examples
+    --------
+    >>> run_ranges(lambda a, b: (a, b), 10, 3)
+    [(0, 3), (3, 6), (6, 10)]
+    """
+    parts = max(1, int(parts))
+    edges = [n * k // parts for k in range(parts + 1)]
+    return run([lambda a=a, b=b: fn(a, b) for a, b in zip(edges[:-1], edges[1:])])

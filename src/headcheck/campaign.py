@@ -1056,7 +1056,8 @@ def _estimate_extras(diag, al: AlignmentSummary | None, correlation_aware: bool,
         if correlation_aware:
             n_eff = diag.n_eff if diag.n_eff is not None and math.isfinite(diag.n_eff) and diag.n_eff > 1 else None
             # the components the diagnostics removed before n_eff (n_eff is of the residual): A^2 / 2 each
-            pv = tuple(p.amplitude ** 2 / 2 for p in diag.periodic if p.removed and math.isfinite(p.amplitude))
+            pv = tuple(DofParts.sine_var(p.amplitude) for p in diag.periodic
+                       if p.removed and math.isfinite(p.amplitude))
             kw["dof_parts"] = DofParts(n_eff=n_eff, periodic_var=pv)
     if al is not None and al.method == "interp":
         w = al.details.get("interpolation_variance_factor")
@@ -1116,11 +1117,11 @@ def analyze_run(spec: RunSpec, cfg: CampaignConfig, progress=_noop, cache=None) 
         pv = ()
         if sd.schuler_p_value < DETECTION_ALPHA:  # (False for NaN: a run shorter than one period)
             a = sd.schuler_amplitude * f  # deg -> units
-            pv = (a * a / 2.0,)
+            pv = (DofParts.sine_var(a),)
             stream_notes.append(
                 f"A Schuler oscillation (streaming projection at {sd.schuler_period_s / 60:.4g} min: amplitude "
                 f"{a:.3g} +- {sd.schuler_amplitude_sd * f:.2g} {cfg.units}, p = {sd.schuler_p_value:.2g}) adds "
-                f"{a * a / 2.0:.3g} {cfg.units}^2 to D~_x; its amplitude may change from run to run, so the "
+                f"{pv[0]:.3g} {cfg.units}^2 to D~_x; its amplitude may change from run to run, so the "
                 "interval counts it as about 2 degrees of freedom, as the in-memory analysis does (it is not "
                 "removed before the correlation in streaming: n_eff is smaller)")
         extras["dof_parts"] = DofParts(n_eff=n_eff_var if n_eff_var and n_eff_var > 1 else None, periodic_var=pv)

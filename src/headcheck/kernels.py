@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import os
 
-from ._threads import cores, run
+from ._threads import cores, run_ranges
 
 __all__ = ["MIN_SIZE", "COLD_MIN_SIZE", "COLD_COMPILE_S", "mode", "get", "cached", "will_compile",
            "set_notifier", "compile_all", "split_rows", "release_free_memory"]
@@ -196,9 +196,7 @@ def split_rows(kernel, n, *args, min_rows=1 << 16):
     """Run ``kernel(*args[:2], r0, r1, *args[2:])`` over row ranges covering [0, n) on up to
     two threads (the kernels release the GIL); True if every part returned True."""
     parts = min(2, cores()) if n >= 2 * min_rows else 1
-    edges = [n * k // parts for k in range(parts + 1)]
-    return all(bool(r) for r in run([lambda a=a, b=b: kernel(*args[:2], a, b, *args[2:])
-                                     for a, b in zip(edges[:-1], edges[1:])]))
+    return all(bool(r) for r in run_ranges(lambda a, b: kernel(*args[:2], a, b, *args[2:]), n, parts))
 
 
 def release_free_memory() -> None:

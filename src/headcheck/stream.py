@@ -490,13 +490,15 @@ class _OffsetBlocks:
 
     def _submit(self, tt, ht, tr, hr):
         """Estimate a cut block on a worker thread (numpy and the kernels release the GIL), beside
-        the reading and pairing; at most one block in flight, results kept in block order."""
+        the reading and pairing, so not cut into pieces itself (as align's offset thread:
+        :func:`headcheck.align.offset.alone`); at most one block in flight, results kept in
+        block order."""
         self._collect()
         if self._pool is None:
             from concurrent.futures import ThreadPoolExecutor
 
             self._pool = ThreadPoolExecutor(1, thread_name_prefix="headcheck-offset-blocks")
-        self._fut = self._pool.submit(self._one, tt, ht, tr, hr)
+        self._fut = self._pool.submit(offset_est.alone, self._one, tt, ht, tr, hr)
 
     def _collect(self, wait=True):
         if self._fut is not None and (wait or self._fut.done()):

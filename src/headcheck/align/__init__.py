@@ -455,14 +455,14 @@ def _pairs_blocked(G, tr, hr, prep, *, compensate):
     i_hi = int(search_sorted(ts, np.array([G.hi]), "right", sh_s)[0])
     status[:i_lo] = 1
     status[i_hi:] = 1
-    edges = _cuts(G, ns)
+    edges, f_firsts = _cuts(G, ns)
     ranges = list(zip(edges[:-1], edges[1:]))
 
     def pass1(A, B):
         """Pairs of the slower samples A..B-1: (pairs, compensable pairs, first and last
-        slower sample paired, last faster sample used)."""
+        slower sample paired)."""
         m = n_comp = 0
-        s_first = s_last = f_last = -1
+        s_first = s_last = -1
         for a, b, _pick, _dist, win, wpick in pairing.nearest_blocks(ts[A:B], tf, G.tol, sh_f, sh_s):
             if not win.size:
                 continue
@@ -483,10 +483,10 @@ def _pairs_blocked(G, tr, hr, prep, *, compensate):
             used_f[jf] = True
             if sel.size:
                 s_first = int(sel[0]) if s_first < 0 else s_first
-                s_last, f_last = int(sel[-1]), int(jf[-1])
+                s_last = int(sel[-1])
             m += sel.size
         pairing.mark_in_gap(status[A:B], ts[A:B], gs_f, ge_f, shift=sh_s)
-        return m, n_comp, s_first, s_last, f_last
+        return m, n_comp, s_first, s_last
 
     R1 = _par.run([lambda A=A, B=B: pass1(A, B) for A, B in ranges])
     m = sum(r[0] for r in R1)
@@ -569,11 +569,10 @@ def _pairs_blocked(G, tr, hr, prep, *, compensate):
                 dtmax = max(dtmax, abs(float(dt.max())), abs(float(dt.min())))
         return dtmax, nok_pos, nok_dt
 
-    jobs, c, nc, f_next = [], 0, 0, 0
-    for (A, B), r in zip(ranges, R1):
-        jobs.append(lambda A=A, B=B, c=c, f=f_next, nc=nc: pass2(A, B, c, f, nc))
+    jobs, c, nc = [], 0, 0
+    for (A, B), f, r in zip(ranges, f_firsts, R1):
+        jobs.append(lambda A=A, B=B, c=c, f=f, nc=nc: pass2(A, B, c, f, nc))
         c, nc = c + r[0], nc + r[1]
-        f_next = r[4] + 1 if r[4] >= 0 else f_next
     R2 = _par.run(jobs)
     dtmax = max(r[0] for r in R2)
     nok_pos = [p for r in R2 for p in r[1]]
@@ -627,14 +626,25 @@ _CUT_SCAN = 64
 
 
 def _cuts(G, ns):
-    """Edges 0 = e_0 < ... < e_k = ns of the pieces of slower samples that :func:`_pairs_blocked`
-    pairs at once: one piece per core for large inputs (:func:`._par.pieces`). Each edge is the
-    first place at or after an even split where two neighbouring slower samples have different
-    nearest faster samples (:func:`pairing.nearest_blocks`): picks do not decrease, so no
-    faster sample is claimed from two pieces and the claimant rule is decided within each. Where
-    no such place lies within _CUT_SCAN samples, that edge is left out."""
+    """Pieces of slower samples that :func:`_pairs_blocked` pairs at once: one per core for
+    large inputs (:func:`._par.pieces`).
+
+    Each edge is the first place at or after an even split where two neighbouring slower
+    samples have different nearest faster samples (:func:`pairing.nearest_blocks`): picks do
+    not decrease, so no faster sample is claimed from two pieces and the claimant rule is
+    decided within each. Where no such place lies within _CUT_SCAN samples, that edge is left
+    out.
+
+    Returns
+    -------
+    edges : list of int
+        0 = e_0 < ... < e_k = ns.
+    f_firsts : list of int
+        For each piece, a faster sample at or before the first one its pairs use and after the
+        last one the pieces before it use: 0, then the nearest faster sample of each edge.
+    """
     k = _par.pieces(ns)
-    edges = [0]
+    edges, f_firsts = [0], [0]
     for j in range(1, k):
         h0 = max((j * ns) // k, edges[-1] + 1)
         w0, w1 = h0 - 1, min(h0 + _CUT_SCAN, ns)
@@ -645,8 +655,9 @@ def _cuts(G, ns):
         d = np.flatnonzero(picks[1:] != picks[:-1])
         if d.size:
             edges.append(w0 + 1 + int(d[0]))
+            f_firsts.append(int(picks[d[0] + 1]))
     edges.append(ns)
-    return edges
+    return edges, f_firsts
 
 
 def _wrap_in_place(x):

@@ -275,7 +275,8 @@ class TreeSum:
         self._starts = np.concatenate([[0], np.cumsum(self._sizes, dtype=np.int64)]).tolist()
         self._sums = [None] * len(self._sizes)
         self._part = {}  # leaf -> [buffer, elements in it] while fed in pieces
-        self._free = []  # buffers of finished leaves, for reuse
+        self._free = []  # buffers of finished leaves, for reuse (fresh ones cost page faults)
+        self._buf_size = max(self._sizes, default=0)  # so that any buffer fits any leaf
         self._lock = threading.Lock()
         self._pos = 0
 
@@ -313,8 +314,7 @@ class TreeSum:
                 with self._lock:
                     e = self._part.get(leaf)
                     if e is None:
-                        k = next((q for q, b in enumerate(self._free) if b.size >= size), None)
-                        buf = self._free.pop(k) if k is not None else np.empty(size)
+                        buf = self._free.pop() if self._free else np.empty(self._buf_size)
                         e = self._part[leaf] = [buf, 0]
                 e[0][i - s0:i - s0 + take] = piece
                 with self._lock:

@@ -38,13 +38,14 @@ def pieces(n: int) -> int:
     return k if n >= MIN_ELEMENTS and k > 1 and not getattr(_local, "alone", False) else 1
 
 
-def alone(fn):
-    """fn() without cutting its work into pieces (on this thread): for work that runs beside
-    other work already cut into pieces."""
+def alone(fn, *args):
+    """fn(*args) without cutting its work into pieces (on this thread): for work that runs
+    beside other work already cut into pieces (the offset estimate's worker threads of
+    :func:`headcheck.align.align` and of the streaming path)."""
     prev = getattr(_local, "alone", False)
     _local.alone = True
     try:
-        return fn()
+        return fn(*args)
     finally:
         _local.alone = prev
 

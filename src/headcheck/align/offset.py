@@ -32,10 +32,11 @@ from ..stats.autocorr import fast_len
 from . import _par
 from . import gaps as _gaps
 from ._fast import dot, search_sorted, unwrap360, unwrap_take, wrap180_owned
+from ._par import alone  # public here: for a worker thread that estimates beside other work
 from ._prep import Prep
 
 __all__ = ["DEFAULT_MAX_OFFSET_S", "OFFSET_GRID", "MAX_GRID_STEP_S", "OFFSET_BLOCKS", "OffsetEstimate", "estimate_offset",
-           "estimate_offset_arrays", "interp", "interp_unwrapped"]
+           "estimate_offset_arrays", "interp", "interp_unwrapped", "alone"]
 
 #: Default search window of the offset estimate (+- s).
 DEFAULT_MAX_OFFSET_S = 10.0
@@ -126,23 +127,30 @@ def interp(q, t, u, circular=False):
     return np.interp(q, t, u)
 
 
-def interp_unwrapped(q, t, h, jumps, increasing=False):
+def interp_unwrapped(q, t, h, jumps, increasing=False, parts=1):
     """``np.interp(q, t, np.unwrap(h, period=360))`` (same bits) for sorted stamps t (no NaN),
     from the jumps of h (:func:`headcheck.align._fast.unwrap_jumps`): only the two neighbours
     of each query are unwrapped, and their indices come from :func:`~._fast.search_sorted`.
 
     numpy's interp takes the last stamp <= q (j), returns fp[0] left of t, fp[-1] at or right
     of the last stamp, fp[j] on an exact hit, else slope * (q - t[j]) + fp[j] (falling back to
-    the right neighbour where that is NaN); the same expressions are evaluated here.
-    ``increasing``: q is non-decreasing (as the grids here)."""
+    the right neighbour where that is NaN); the same expressions are evaluated here, query by
+    query. ``increasing``: q is non-decreasing (as the grids here). ``parts``: large q is
+    interpolated in chunks of :data:`_INTERP_CHUNK` queries, taken by this many parts at once
+    (:func:`._par.run`; the same values)."""
     n = t.size
     q = np.asarray(q, dtype=float)
     if n < 2:
         return np.interp(q, t, unwrap360(h))
-    if q.ndim == 1 and q.size > _INTERP_CHUNK:  # in pieces: small temporaries, same values
+    if q.ndim == 1 and q.size > _INTERP_CHUNK:  # in chunks: small temporaries, same values
         out = np.empty(q.size)
-        for a in range(0, q.size, _INTERP_CHUNK):
-            out[a:a + _INTERP_CHUNK] = interp_unwrapped(q[a:a + _INTERP_CHUNK], t, h, jumps, increasing)
+        parts = max(int(parts), 1)
+
+        def chunks(i):  # every parts-th chunk from the i-th
+            for a in range(i * _INTERP_CHUNK, q.size, parts * _INTERP_CHUNK):
+                out[a:a + _INTERP_CHUNK] = interp_unwrapped(q[a:a + _INTERP_CHUNK], t, h, jumps, increasing)
+
+        _par.run([lambda i=i: chunks(i) for i in range(parts)])
         return out
     j = search_sorted(t, q, "right") - 1
     jc = np.clip(j, 0, n - 2)
@@ -166,29 +174,12 @@ def interp_unwrapped(q, t, h, jumps, increasing=False):
     return res
 
 
-#: Queries per piece of :func:`interp_unwrapped`.
+#: Queries per chunk of :func:`interp_unwrapped`.
 _INTERP_CHUNK = 1 << 15
 
 #: Work of one interpolated query, in elements of :func:`._par.pieces` (a search, two partial
 #: unwraps and a dozen array operations).
 _QUERY_WEIGHT = 4
-
-
-def _interp_pieces(q, fn):
-    """fn(q) for an elementwise fn of the queries q, cut into pieces run at once on large q
-    (:mod:`._par`; the same values)."""
-    k = _par.pieces(q.size * _QUERY_WEIGHT)
-    if k < 2 or q.ndim != 1:
-        return fn(q)
-    out = np.empty(q.size)
-    step = -(-q.size // k)
-    edges = list(range(0, q.size, step)) + [q.size]
-
-    def piece(a, b):
-        out[a:b] = fn(q[a:b])
-
-    _par.run([lambda a=a, b=b: piece(a, b) for a, b in zip(edges[:-1], edges[1:])])
-    return out
 
 
 def _grid(tt, tr, prep):
@@ -252,8 +243,8 @@ def estimate_offset_arrays(tt, ht, tr, hr, max_offset_s=DEFAULT_MAX_OFFSET_S, bl
     if sparse:
         jt = prep.jumps(ht)
 
-        def at_tested(q):  # q: the grid, shifted (increasing); in pieces at once when large
-            return _interp_pieces(q, lambda qq: interp_unwrapped(qq, tt, ht, jt, increasing=True))
+        def at_tested(q):  # q: the grid, shifted (increasing); in parts at once when large
+            return interp_unwrapped(q, tt, ht, jt, True, _par.pieces(q.size * _QUERY_WEIGHT))
 
         def channel(t, h, j):  # one channel on the grid, and its gaps (needed below)
             u = interp_unwrapped(grid, t, h, j, increasing=True)

@@ -283,16 +283,15 @@ def diagnose(x, t, *, sigma_ref=None, reference_law="normal", segments=None,
     per = _guarded("periodic", skipped, lambda: periodic_components(run, alpha=alpha), list)
     removed = [c for c in per if c.removed]
     # Two threads (numpy releases the GIL in its passes and transforms): this one runs the
-    # fits, the variance and the mean; a second one the error law, the Allan deviation of the
-    # residual (a removed sinusoid would dominate adev^2 tau near P/2) and the stationarity
-    # tests, in that order, and a job it has not started when this thread is done runs here
-    # (_SecondThread). What the jobs share with this thread is made before they are submitted
-    # -- the time steps (run.dt above), the pooled moments, the fits and the trend residual --
-    # so that no two threads compute the same item; their autocovariances use lag rules of
-    # their own (Run.lazy_acov's hints are per rule). The law reuses the variance's
-    # autocovariance when no sinusoid is removed (both are then of x itself): it then runs
+    # variance and the mean; a second one the error law, the Allan deviation of the residual
+    # (a removed sinusoid would dominate adev^2 tau near P/2) and the stationarity tests, in
+    # that order, and a job it has not started when this thread is done runs here
+    # (_SecondThread). What they share (the pooled moments, the fits, the residuals) is made
+    # once, by whichever thread asks first, with the same code (Run.cached); their
+    # autocovariances use lag hints of their own (Run.lazy_acov). Without a removed sinusoid
+    # the law reuses the variance's autocovariance (both are then of x itself), so it runs
     # here, after the variance. So the numbers never depend on the threads' timing (tests
-    # compare with the serial order).
+    # compare with the serial orders).
     periods = tuple(c.period_s for c in removed)
     jobs = _SecondThread()
     law_skipped: dict[str, str] = {}
@@ -309,11 +308,7 @@ def diagnose(x, t, *, sigma_ref=None, reference_law="normal", segments=None,
         return got
 
     try:
-        law_job = None
-        if periods and sigma_ref is not None:
-            _guarded("law", {}, lambda: run.moments, lambda: None)  # a failure is the law's
-            law_job = jobs.submit(law_check)
-        _guarded("allan", {}, lambda: run.residual1(periods), lambda: None)  # a failure is allan's
+        law_job = jobs.submit(law_check) if periods else None
         allan_skipped: dict[str, str] = {}
         allan_job = jobs.submit(_guarded, "allan", allan_skipped,
                                 lambda: allan(run.residual1(periods), rate, segments=segments),

@@ -1,13 +1,15 @@
 """One run prepared once (validated x, t, segments) and the pieces several checks share.
 
 :class:`Run` computes the sinusoid fits, residuals and autocovariances on first use and keeps
-them: :func:`headcheck.diagnostics.diagnose` builds one and hands it to every check, each public
-check called alone builds its own (same numbers).
+them: :func:`headcheck.diagnostics.diagnose` builds one and hands it to every check (on two
+threads: an item is made once, by whichever thread asks first), each public check called alone
+builds its own (same numbers).
 """
 
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import fields
 
 import numpy as np
@@ -246,14 +248,17 @@ class Run:
     several checks use (sinusoid fits, residuals, autocovariances), computed on first use.
 
     Every public check accepts a Run in place of x (then without t and segments); each builds
-    its own from arrays otherwise. The numbers are the same either way.
+    its own from arrays otherwise. The numbers are the same either way. Threads may share a Run:
+    each cached item is made once (:meth:`cached`).
     """
 
     def __init__(self, x, segments=None, t=None, need_t=False):
         self.x = x = as_x(x)
         self.n = n = x.size
         self._t_in = t
-        self._c: dict = {"lag_hints": {}}  # lazy_acov's lag hints, per rule
+        self._c: dict = {"lag_hints": {}}  # lazy_acov's lag hints, per hint key
+        self._making: dict = {}  # cached(): one lock per key
+        self._making_lock = threading.Lock()
         if need_t:  # validate t before the segments (the public functions' order of checks)
             if t is None:
                 raise HeadcheckError("this check needs time stamps t (or a scalar dt)")
@@ -284,9 +289,7 @@ class Run:
 
     @property
     def t(self) -> np.ndarray:
-        if "t" not in self._c:
-            self._c["t"] = _as_t(self._t_in, self.n)
-        return self._c["t"]
+        return self.cached("t", lambda: _as_t(self._t_in, self.n))
 
     @property
     def ts(self) -> np.ndarray:
@@ -295,19 +298,30 @@ class Run:
     @property
     def dt(self) -> float:
         """Median positive time step within the segments, s."""
-        if "dt" not in self._c:
-            self._c["dt"], self._c["step_spread"] = _dt(self.t, self.segs)
-        return self._c["dt"]
+        return self._steps()[0]
 
     @property
     def step_spread(self) -> float:
         """Largest minus smallest time step within the segments, s (0 for uniform stamps)."""
-        self.dt
-        return self._c["step_spread"]
+        return self._steps()[1]
+
+    def _steps(self):
+        return self.cached("steps", lambda: _dt(self.t, self.segs))  # (dt, step_spread)
 
     def cached(self, key, make):
-        if key not in self._c:
-            self._c[key] = make()
+        """The item `key`: make() on first use, kept.
+
+        Thread-safe: the first thread to ask makes the item, others asking meanwhile wait for
+        it and get the same object (so it is computed by the same code whichever thread asks
+        first). A make() that raises keeps nothing: the next one to ask tries again.
+        """
+        if key in self._c:
+            return self._c[key]
+        with self._making_lock:
+            lock = self._making.setdefault(key, threading.Lock())
+        with lock:
+            if key not in self._c:
+                self._c[key] = make()
         return self._c[key]
 
     @property
@@ -365,23 +379,27 @@ class Run:
         return self.cached(("res1", tuple(periods)), make)
 
     def lazy_acov(self, d, need, segs=None, maxlag=None, start_lag=0, coarse_beyond=None,
-                  shift=None, coarse_blocks=COARSE_BLOCKS, coarse_tol=None):
+                  shift=None, coarse_blocks=COARSE_BLOCKS, coarse_tol=None, hint_key=None):
         """Pooled autocovariance of the centred d up to maxlag (default max_lag(nn)), as far as
         `need` says (stats.autocorr.autocovariance, also for ``start_lag``, ``coarse_beyond``
-        and ``shift``: d - shift is the centred series). The lag range an earlier series of
-        this run needed under the same rule object is tried first (this changes only which
-        tries are made, never the statistics). The hint is kept per rule: a Geyer-only rule
-        (a few hundred lags) must not start from a Sokal window's 10^5 lags, and checks that
-        run on different threads use different rule objects, so that neither reads the other's
-        hint and the numbers do not depend on the threads' timing."""
+        and ``shift``: d - shift is the centred series).
+
+        The lag range an earlier series of this run needed under the same ``hint_key`` (default:
+        the rule `need` itself) is tried first (this changes only which tries are made, never the
+        statistics). The hint is kept per key: a Geyer-only rule (a few hundred lags) must not
+        start from a Sokal window's 10^5 lags, and checks that run on different threads use
+        different keys, so that neither reads the other's hint and the numbers do not depend
+        on the threads' timing.
+        """
         hints = self._c["lag_hints"]
+        key = need if hint_key is None else hint_key
         g = autocovariance(d, self.maxlag if maxlag is None else maxlag,
                            self.segs if segs is None else segs, demean=False, need=need,
-                           start_lag=max(start_lag, hints.get(need, 0)),
+                           start_lag=max(start_lag, hints.get(key, 0)),
                            coarse_beyond=coarse_beyond, shift=shift,
                            coarse_blocks=coarse_blocks, coarse_tol=coarse_tol)
         exact = g.size - 1 if coarse_beyond is None else min(g.size - 1, coarse_beyond)
-        hints[need] = max(hints.get(need, 0), exact)
+        hints[key] = max(hints.get(key, 0), exact)
         return g
 
     def acov(self, key, d, need, segs=None, **kw):

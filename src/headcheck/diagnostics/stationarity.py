@@ -13,21 +13,20 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..stats.autocorr import (LAZY_LAGS, combine_needs, fast_len, geyer_need, initial_sequence,
-                              sokal_need, sokal_window)
+from ..stats.autocorr import LAZY_LAGS, fast_len, geyer_need, initial_sequence, sokal_window
 from ._dist import chi2_sf, norm_sf
 from ._run import DETECTION_ALPHA, Run, asdict, chunks, max_lag, periods_of
 from ._unitroot import adf_level, kpss_level
-from .variance import RESIDUAL_COARSE, RESIDUAL_EXACT_LAGS
+from .variance import RESIDUAL_COARSE, RESIDUAL_NEED
 
 __all__ = ["Stationarity", "stationarity", "N_SEGMENTS", "MAX_UNIT_ROOT_BLOCKS"]
 
 #: The pieces' autocovariance serves tau_x (Geyer) and tau_var (Sokal on rho^2): the variance's
-#: rule, as its own object so that its lag hint (Run.lazy_acov) is the pieces' own -- diagnose
-#: runs this check on a second thread beside the variance. Exact up to RESIDUAL_EXACT_LAGS, the
-#: longer lags (only Sokal's sum of rho^2 for tau_var uses them when Geyer closes early) from
-#: checked block means, as the variance's (variance.RESIDUAL_COARSE).
-PIECES_NEED = combine_needs(sokal_need, geyer_need)
+#: rule (variance.RESIDUAL_NEED) under a lag-hint key of its own (Run.lazy_acov) -- diagnose
+#: runs this check on a second thread beside the variance. Exact up to the variance's
+#: ``coarse_beyond``, the longer lags (only Sokal's sum of rho^2 for tau_var uses them when
+#: Geyer closes early) from checked block means, as the variance's (variance.RESIDUAL_COARSE).
+PIECES_HINT = "stationarity pieces"
 
 #: Pieces the run is cut into for the homogeneity of means and variances.
 N_SEGMENTS = 8
@@ -144,7 +143,7 @@ def stationarity(x, t=None, *, segments=None, n_segments=N_SEGMENTS, alpha=DETEC
     means, counts, varis, d, mu2, mu4 = _piece_moments(r, run.n, pieces, J)
     psegs = [(a, b) for _, a, b in pieces]
     nn = int(sum(b - a for a, b in psegs))
-    g = run.lazy_acov(d, PIECES_NEED, psegs, max_lag(nn), **RESIDUAL_COARSE)
+    g = run.lazy_acov(d, RESIDUAL_NEED, psegs, max_lag(nn), hint_key=PIECES_HINT, **RESIDUAL_COARSE)
     if not g[0] > 0:
         return _constant_pieces(means, counts, alpha, J)
     rho = g / g[0]
@@ -345,14 +344,13 @@ def _shared_ge(run: Run, r, nn, d, g, pieces, means, mu2):
     Geyer's rule on e usually closes far inside g's lags (g's range is set by Sokal's window on
     the pieces, 10^5 lags on a slowly oscillating residual; Geyer needs ~10^2): the derivation
     is tried on the prefixes g[:K + 1], K in LAZY_LAGS, then on all of g's exact lags (up to
-    RESIDUAL_EXACT_LAGS: the pieces' longer lags may come from block means), and the first K
+    RESIDUAL_COARSE's ``coarse_beyond``: the longer lags may come from block means), and the first K
     where the rule closes is kept -- the lags 0..K are the same numbers whichever prefix gives them,
     and the jitter bound, proportional to K, is smallest there.
     """
     segs, t = run.segs, run.t
-    Kfull = g.size - 1
-    if Kfull > RESIDUAL_EXACT_LAGS:  # the lags beyond may come from block means: not these
-        Kfull = RESIDUAL_EXACT_LAGS
+    exact = RESIDUAL_COARSE.get("coarse_beyond")  # g's lags beyond may come from block means
+    Kfull = g.size - 1 if exact is None else min(g.size - 1, exact)
     plen = [b - a for _, a, b in pieces]
     if nn != run.nn or Kfull < 1 or not g[0] > 0:
         return None

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._threads import cores, run
+from .._threads import cores, run_ranges
 from ..errors import InputError
 
 __all__ = ["Source", "open_source", "detect_format", "check_regular", "read_regular"]
@@ -231,8 +231,7 @@ def read_regular(path: str, threads: int | None = None) -> np.ndarray:
             return pos - lo
 
         parts = threads if n >= 1 << 22 else 1
-        edges = [n * k // parts for k in range(parts + 1)]
-        got = sum(run([lambda a=a, b=b: part(a, b) for a, b in zip(edges[:-1], edges[1:])]))
+        got = sum(run_ranges(part, n, parts))
     except OSError as exc:
         raise InputError(path, f"read error: {exc.strerror or exc}") from None
     finally:

@@ -33,9 +33,9 @@ from ..errors import InputError
 from ._bytes import (CHUNK_BYTES, _HEX, _col, _compact_lines, _iter_file_chunks, _pop_concat, _rate_times,
                      _strip, _to_seconds, _wrap360, parse_decimal)
 from ._log import HeadingLog
-from ._tally import Code, LineRange, Reason, Tally, invalid_mode, _clean_counts, _ln_concat, _repair_order
+from ._tally import Code, Reason, Tally, invalid_mode, _clean_counts, _ln_concat, _repair_order
 from .navigation import NavParts, build_navigation, nav_type, parse_navigation, sentence_clock
-from .nmea_fixed import HEADING_TYPES, KeyAcc, key_kind, nmea_fast
+from .nmea_fixed import HEADING_TYPES, KeyAcc, key_kind, nmea_fast, shift_lines
 from .stamps import StampForm, detect_stamp_form, split_prefix, stamp_bounds
 
 __all__ = ["read_nmea", "nmea_chunk", "choose_key", "NmeaScan", "skipped_by_reason", "CONTINUATION"]
@@ -202,18 +202,26 @@ def _piece_bounds(buf) -> list:
 _AHEAD_PER_WORKER = 2
 
 
+def _independent(ctx: NmeaScan) -> bool:
+    """Does what a piece adds depend on nothing carried from the pieces before it? True once
+    the stamp form is fixed while no line lacks a stamp of its own (no record stamp is carried)
+    and no navigation is read: the rule for parsing the next piece apart (on the file's state)
+    and for taking its result (on the piece's own state)."""
+    return ctx.form is not None and ctx.n_unstamped == 0 and not ctx.unst_skipped and ctx.nav is None
+
+
 def _scan_file(path, chunk_bytes, allow_missing_checksum, accs, bad, skipped, pre_ln, ctx: NmeaScan,
                only_key=None) -> int:
     """:func:`nmea_chunk` over every chunk of the file; returns the number of lines.
 
-    Once a piece has fixed the stamp form (and no line so far lacks its own stamp), the next
-    pieces are parsed ahead on the readers' pool (:mod:`._pool`), each from line 0 into its own
-    accumulators and a copy of the scan state (:func:`_fork_piece`), and merged here in line
-    order with their line numbers shifted (:func:`_merge_fork`). A piece parsed apart gives
-    what the sequential scan gives when it depends on nothing carried between pieces: the form
-    (fixed once found) and the record stamp carried to lines without a stamp of their own, so
-    a piece holding such a line (or whose parse failed) is parsed again here, in order, with
-    the real state (and the rest of the file sequentially). Navigation reads stay sequential.
+    While the scan state is :func:`_independent` (from the piece that fixed the stamp form on),
+    the next pieces are parsed ahead on the readers' pool (:mod:`._pool`), each from line 0
+    into its own accumulators and a copy of the scan state (:func:`_fork_piece`), and merged
+    here in line order with their line numbers shifted (:func:`_merge_fork`). A piece whose own
+    state is not independent (it holds a line without a stamp of its own, which takes the
+    record stamp carried from before) or whose parse failed is parsed again here, in order,
+    with the real state; the pieces after it are parsed here too while the state is not
+    independent. Navigation reads stay sequential.
     """
     from collections import deque
 
@@ -222,37 +230,32 @@ def _scan_file(path, chunk_bytes, allow_missing_checksum, accs, bad, skipped, pr
     nw = _pool.workers()
     pending: deque = deque()
     lines = 0
-    forking = False
 
     def settle():
-        nonlocal lines, forking
+        nonlocal lines
         piece, fut = pending.popleft()
         try:
             res = fut.result()
         except Exception:
             res = None  # parsed again below, in order: the same error, at its place
-        if res is not None and res[5].n_unstamped == 0 and not res[5].unst_skipped:
+        if res is not None and _independent(res[5]):
             lines += _merge_fork(res, lines, accs, bad, skipped, pre_ln, ctx)
-            return
-        forking = False
-        lines += _nmea_piece(piece, lines, allow_missing_checksum, accs, bad, skipped, only_key, pre_ln, ctx)
+        else:
+            lines += _nmea_piece(piece, lines, allow_missing_checksum, accs, bad, skipped, only_key, pre_ln, ctx)
 
     for buf, _ in _iter_file_chunks(path, chunk_bytes, count_lines=False):
         for a, b in _piece_bounds(buf):
             piece = buf[a:b]
-            if forking:
+            if nw > 1 and _independent(ctx):
                 proto = NmeaScan(path=ctx.path, time_format=ctx.time_format, year=ctx.year, form=ctx.form,
                                  labels=ctx.labels)
-                pending.append((piece, _pool.pool().submit(_fork_piece, piece, allow_missing_checksum, only_key,
-                                                           proto)))
+                pending.append((piece, _pool.submit(_fork_piece, piece, allow_missing_checksum, only_key, proto)))
                 while len(pending) > _AHEAD_PER_WORKER * nw:
                     settle()
                 continue
             while pending:
                 settle()
             lines += _nmea_piece(piece, lines, allow_missing_checksum, accs, bad, skipped, only_key, pre_ln, ctx)
-            forking = (nw > 1 and ctx.form is not None and ctx.n_unstamped == 0 and ctx.nav is None
-                       and not ctx.unst_skipped)
         del buf
     while pending:
         settle()
@@ -273,33 +276,12 @@ def _merge_fork(res, line0, accs, bad, skipped, pre_ln, ctx: NmeaScan) -> int:
     """Merge a :func:`_fork_piece` result as if its lines came after ``line0`` lines: what
     :func:`_nmea_piece` would have added to the accumulators and the scan state."""
     n, f_accs, f_bad, f_skipped, f_pre, fctx = res
-    memo: dict = {}
-
-    def sh(part):
-        """Line numbers plus line0 (a part listed twice, e.g. in ``ln`` and ``all_ln``, once)."""
-        got = memo.get(id(part))
-        if got is None:
-            if isinstance(part, LineRange):
-                got = LineRange(part.start + line0, part.n)
-            else:
-                got = part + line0
-            memo[id(part)] = got
-        return got
-
     for key, la in f_accs.items():
-        acc = accs.get(key)
-        if acc is None:
-            acc = accs[key] = KeyAcc(la.kind)
-        acc.add_counts(la, (sh(p) for p in la.all_ln), la.tally.shifted(line0))
-        acc.t.extend(la.t)
-        acc.h.extend(la.h)
-        acc.ln.extend(sh(p) for p in la.ln)
-        acc.rt.extend(la.rt)
-        acc.novar.extend(la.novar)
+        accs.setdefault(key, KeyAcc(la.kind)).extend(la, line0)
     bad.merge(f_bad.shifted(line0))
     for k, v in f_skipped.items():
         skipped[k] = skipped.get(k, 0) + v
-    pre_ln.extend(sh(p) for p in f_pre)
+    pre_ln.extend(shift_lines(p, line0) for p in f_pre)
     ctx.n_stamped += fctx.n_stamped
     ctx.n_unstamped += fctx.n_unstamped
     if fctx.carry_ln > 0:  # set by the piece (its line numbers start at 1)
@@ -380,28 +362,15 @@ def _nmea_piece(buf, line0, allow_missing_checksum, accs, bad, skipped, only_key
     if cands:
         ctx.carry_ln, ctx.carry_t = max(cands)
     for key, la in local.items():
-        acc = accs.get(key)
-        if acc is None:
-            acc = accs[key] = KeyAcc(la.kind)
-        acc.add_counts(la, la.all_ln, la.tally)
-        if len(la.ln) == 1:
-            acc.t.append(la.t[0])
-            acc.h.append(la.h[0])
-            acc.ln.append(la.ln[0])
-            acc.rt.append(la.rt[0])
-            if la.novar:
-                acc.novar.append(la.novar[0])
-        elif la.ln:
+        if len(la.ln) > 1:  # the fast path's groups and the general scan's lines, into line order
             ln = _ln_concat(la.ln)
             order = np.argsort(ln, kind="stable")
-            acc.t.append(np.concatenate(la.t)[order])
-            acc.h.append(np.concatenate(la.h)[order])
-            acc.ln.append(ln[order])
-            sizes = [p.size for p in la.t]
-            rt = _parts_concat(la.rt, sizes, math.nan)
-            acc.rt.append(None if rt is None else rt[order])
+            rt = _parts_concat(la.rt, [p.size for p in la.t], math.nan)
+            la.t, la.h, la.ln = [np.concatenate(la.t)[order]], [np.concatenate(la.h)[order]], [ln[order]]
+            la.rt = [None if rt is None else rt[order]]
             if la.novar:
-                acc.novar.append(np.concatenate(la.novar)[order])
+                la.novar = [np.concatenate(la.novar)[order]]
+        accs.setdefault(key, KeyAcc(la.kind)).extend(la)
     return nlines
 
 

@@ -17,7 +17,7 @@ from ._bytes import _DIGITS, _HEX, _HEXCH, _POW10, _digits_value, _line_bounds, 
 from ._tally import LineRange, Tally
 from .stamps import civil_seconds, fixed_stamp_layout, split_prefix
 
-__all__ = ["HEADING_TYPES", "KeyAcc", "key_kind", "nmea_fast"]
+__all__ = ["HEADING_TYPES", "KeyAcc", "key_kind", "nmea_fast", "shift_lines"]
 
 #: Heading sentence types in order of preference (the default when a file holds several), with
 #: the 0-based field index of the heading (the address, e.g. ``HEHDT`` or ``PSXN``, is field 0).
@@ -46,15 +46,39 @@ class KeyAcc:
     n_unstamped: int = 0  # lines of this key without a stamp of their own
     novar: list = field(default_factory=list)  # HDG/HDM: kept samples without a variation, as t
 
-    def add_counts(self, other: "KeyAcc", all_ln, tally: Tally) -> None:
-        """Add another accumulator's line counts, with its line numbers ``all_ln`` and ``tally``
-        (the caller's: shifted when ``other`` counted from another first line)."""
+    def extend(self, other: "KeyAcc", shift: int = 0) -> None:
+        """Append another accumulator's samples and counts after this one's: THE merge of a
+        piece's accumulator into the file's. ``shift`` is added to ``other``'s line numbers
+        (``other`` counted from another first line, e.g. a piece parsed apart from line 0)."""
         self.lines += other.lines
         self.n_iso += other.n_iso
         self.n_stamped += other.n_stamped
         self.n_unstamped += other.n_unstamped
-        self.all_ln.extend(all_ln)
-        self.tally.merge(tally)
+        self.tally.merge(other.tally.shifted(shift) if shift else other.tally)
+        memo: dict = {}
+
+        def sh(part):
+            """``part`` shifted (a part listed twice, in ``all_ln`` and ``ln``, once)."""
+            got = memo.get(id(part))
+            if got is None:
+                got = memo[id(part)] = shift_lines(part, shift)
+            return got
+
+        self.all_ln.extend(sh(p) for p in other.all_ln)
+        self.t.extend(other.t)
+        self.h.extend(other.h)
+        self.ln.extend(sh(p) for p in other.ln)
+        self.rt.extend(other.rt)
+        self.novar.extend(other.novar)
+
+
+def shift_lines(part, shift: int):
+    """Line numbers ``part`` (an array or a :class:`LineRange`) plus ``shift`` (``part`` itself if 0)."""
+    if not shift:
+        return part
+    if isinstance(part, LineRange):
+        return LineRange(part.start + shift, part.n)
+    return part + shift
 
 
 def key_kind(key: str) -> str | None:

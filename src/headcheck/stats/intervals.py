@@ -169,6 +169,17 @@ class DofParts:
                                                        for v in self.periodic_var))
         positive("periodic_dof", self.periodic_dof)
 
+    @staticmethod
+    def sine_var(amplitude: float) -> float:
+        """A^2 / 2: the variance a sinusoid of amplitude A adds to D~_x (one periodic_var).
+
+        Examples
+        --------
+        >>> DofParts(periodic_var=(DofParts.sine_var(0.03),)).periodic_var
+        (0.00045,)
+        """
+        return amplitude * amplitude / 2.0
+
     def to_dict(self) -> dict:
         from ..jsonout import clean
 
