@@ -94,6 +94,21 @@ def test_variance_uncertainty_obm_agrees_with_acf():
     assert abs(b.var_dx / a.var_dx - 1) < 0.4
 
 
+def test_obm_is_the_batch_means_formula_over_segments():
+    """Overlapping batch means, batch by batch: b/nb sum (mean of batch - pooled mean)^2 n/(n-b),
+    over every whole batch within a segment, divided by n."""
+    from headcheck.diagnostics import variance as vmod
+
+    rng = np.random.default_rng(8)
+    y = rng.standard_normal(700) ** 2
+    segs, b = [(0, 300), (300, 305), (305, 700)], 37  # the middle segment is shorter than a batch
+    ybar = y.mean()
+    means = [y[i:i + b].mean() - ybar for a, c in segs if c - a >= b + 1 for i in range(a, c - b + 1)]
+    want = b * float(np.sum(np.square(means))) / len(means) * 700 / (700 - b) / 700
+    assert math.isclose(vmod._obm_var(y, segs, b), want, rel_tol=1e-10)
+    assert math.isnan(vmod._obm_var(y, [(0, 30)], 37))
+
+
 def test_segments_ignore_gaps():
     rng = np.random.default_rng(6)
     x1, x2 = ar1(rng, 0.9, 30_000), ar1(rng, 0.9, 30_000)

@@ -136,19 +136,31 @@ def _acf_tau_var(g, n):
 
 
 def _obm_var(y, segs, b) -> float:
-    """Overlapping batch means estimate of Var(mean y) for the pooled series, batches of b."""
+    """Overlapping batch means estimate of Var(mean y) for the pooled series, batches of b.
+
+    Three arrays of a segment's size at most (the cumulative sums, the batch means and, for
+    several segments, the pooled copy for the mean); the operations and their order are those of
+    the textbook form ``cs = [0, cumsum(s - ybar)]; bm = (cs[b:] - cs[:-b]) / b; sum(bm * bm)``,
+    so the bits are too."""
     ss = 0.0
     nb_tot = 0
-    ybar = np.mean(np.concatenate([y[a:c] for a, c in segs]))
+    ybar = np.mean(y[segs[0][0]:segs[0][1]] if len(segs) == 1 else np.concatenate([y[a:c] for a, c in segs]))
     for a, c in segs:
         s = y[a:c]
         L = s.size
         if L < b + 1:
             continue
-        cs = np.concatenate(([0.0], np.cumsum(s - ybar)))
-        bm = (cs[b:] - cs[:-b]) / b
-        ss += float(np.sum(bm * bm))
+        cs = np.empty(L + 1)
+        cs[0] = 0.0
+        np.subtract(s, ybar, out=cs[1:])
+        np.cumsum(cs[1:], out=cs[1:])
+        bm = np.subtract(cs[b:], cs[:-b])
+        del cs
+        bm /= b
+        np.multiply(bm, bm, out=bm)
+        ss += float(np.sum(bm))
         nb_tot += bm.size
+        del bm
     if nb_tot == 0:
         return float("nan")
     n_all = sum(c - a for a, c in segs)
