@@ -308,7 +308,13 @@ def diagnose(x, t, *, sigma_ref=None, reference_law="normal", segments=None,
         return got
 
     try:
-        law_job = jobs.submit(law_check) if periods else None
+        law_job = None
+        if periods:
+            _guarded("law", {}, lambda: run.moments, lambda: None)  # (a failure is the law's)
+            law_job = jobs.submit(law_check)
+        # the trend residual here while the law runs there (Allan and the stationarity tests
+        # need it; made first by the second thread, it would wait behind the law)
+        _guarded("allan", {}, lambda: run.residual1(periods), lambda: None)  # (a failure is allan's)
         allan_skipped: dict[str, str] = {}
         allan_job = jobs.submit(_guarded, "allan", allan_skipped,
                                 lambda: allan(run.residual1(periods), rate, segments=segments),
