@@ -280,3 +280,23 @@ def test_a_piece_whose_parse_fails_apart_is_parsed_again_in_order(tmp_path, monk
     assert forks["merged"] == forks["apart"] == calls["n"] - 1  # all but the failed one merged
     assert_same_log(got, one_piece(p, monkeypatch))
     assert got.first_bad == {"bad_checksum": [2501]}
+
+
+def test_newline_searches_find_the_nearest_newline_across_windows():
+    """_next_newline / _last_newline (the pieces' cuts and the chunks' ends) against a plain
+    search, with newlines further apart than the search window."""
+    from hypothesis import given, settings, strategies as st
+
+    from headcheck.readers import _bytes
+
+    @settings(max_examples=60, deadline=None)
+    @given(st.lists(st.integers(0, 200_000), max_size=6), st.integers(0, 200_001))
+    def check(nls, at):
+        a = np.full(200_001, ord("x"), dtype=np.uint8)
+        a[nls] = 10
+        where = np.flatnonzero(a == 10)
+        after, before = where[where >= at], where[where < at]
+        assert _bytes._next_newline(a, at) == (int(after[0]) if after.size else -1)
+        assert _bytes._last_newline(a, at) == (int(before[-1]) if before.size else -1)
+
+    check()

@@ -1055,9 +1055,9 @@ def _estimate_extras(diag, al: AlignmentSummary | None, correlation_aware: bool,
         kw["reservations"] = tuple(diag.reservations)
         if correlation_aware:
             n_eff = diag.n_eff if diag.n_eff is not None and math.isfinite(diag.n_eff) and diag.n_eff > 1 else None
-            # the components the diagnostics removed before n_eff (n_eff is of the residual): A^2 / 2 each
-            pv = tuple(DofParts.sine_var(p.amplitude) for p in diag.periodic
-                       if p.removed and math.isfinite(p.amplitude))
+            # the components the diagnostics removed before n_eff (n_eff is of the residual): their
+            # power A^2 / 2 each
+            pv = tuple(p.power for p in diag.periodic if p.removed and math.isfinite(p.power))
             kw["dof_parts"] = DofParts(n_eff=n_eff, periodic_var=pv)
     if al is not None and al.method == "interp":
         w = al.details.get("interpolation_variance_factor")

@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import HeadcheckError
 from ..jsonout import clean as _clean
 from ..stats import Moments
-from ..stats.autocorr import COARSE_BLOCKS, autocovariance
+from ..stats.autocorr import COARSE_BLOCKS, autocovariance, exact_lags
 from ..stats.steps import median_step
 
 #: Level of the detection (periodic components), stationarity, law and homogeneity tests (the
@@ -398,8 +398,7 @@ class Run:
                            start_lag=max(start_lag, hints.get(key, 0)),
                            coarse_beyond=coarse_beyond, shift=shift,
                            coarse_blocks=coarse_blocks, coarse_tol=coarse_tol)
-        exact = g.size - 1 if coarse_beyond is None else min(g.size - 1, coarse_beyond)
-        hints[key] = max(hints.get(key, 0), exact)
+        hints[key] = max(hints.get(key, 0), exact_lags(g, coarse_beyond))
         return g
 
     def acov(self, key, d, need, segs=None, **kw):

@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..stats.autocorr import LAZY_LAGS, fast_len, geyer_need, initial_sequence, sokal_window
+from ..stats.autocorr import LAZY_LAGS, exact_lags, fast_len, geyer_need, initial_sequence, sokal_window
 from ._dist import chi2_sf, norm_sf
 from ._run import DETECTION_ALPHA, Run, asdict, chunks, max_lag, periods_of
 from ._unitroot import adf_level, kpss_level
@@ -349,8 +349,7 @@ def _shared_ge(run: Run, r, nn, d, g, pieces, means, mu2):
     and the jitter bound, proportional to K, is smallest there.
     """
     segs, t = run.segs, run.t
-    exact = RESIDUAL_COARSE.get("coarse_beyond")  # g's lags beyond may come from block means
-    Kfull = g.size - 1 if exact is None else min(g.size - 1, exact)
+    Kfull = exact_lags(g, RESIDUAL_COARSE.get("coarse_beyond"))  # beyond: maybe block means
     plen = [b - a for _, a, b in pieces]
     if nn != run.nn or Kfull < 1 or not g[0] > 0:
         return None

@@ -324,15 +324,30 @@ def _compact_lines(buf, s, e):
     return out, ns, ns + L
 
 
+#: Bytes searched at a time for a newline (lines are short: usually the first window holds one).
+_NL_WINDOW = 1 << 16
+
+
 def _last_newline(a: np.ndarray, end: int) -> int:
     """Index of the last newline in ``a[:end]``, or -1."""
     pos = end
     while pos > 0:
-        lo = max(0, pos - (1 << 16))
+        lo = max(0, pos - _NL_WINDOW)
         nl = np.flatnonzero(a[lo:pos] == 10)
         if nl.size:
             return lo + int(nl[-1])
         pos = lo
+    return -1
+
+
+def _next_newline(a: np.ndarray, start: int) -> int:
+    """Index of the first newline in ``a[start:]``, or -1."""
+    pos = start
+    while pos < a.size:
+        nl = np.flatnonzero(a[pos:pos + _NL_WINDOW] == 10)
+        if nl.size:
+            return pos + int(nl[0])
+        pos += _NL_WINDOW
     return -1
 
 

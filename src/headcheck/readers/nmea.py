@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from ._bytes import (CHUNK_BYTES, _HEX, _col, _compact_lines, _iter_file_chunks, _pop_concat, _rate_times,
+from ._bytes import (CHUNK_BYTES, _HEX, _col, _compact_lines, _iter_file_chunks, _next_newline, _pop_concat, _rate_times,
                      _strip, _to_seconds, _wrap360, parse_decimal)
 from ._log import HeadingLog
 from ._tally import Code, Reason, Tally, invalid_mode, _clean_counts, _ln_concat, _repair_order
@@ -183,14 +183,8 @@ def _piece_bounds(buf) -> list:
     out = []
     pos = 0
     while pos < buf.size:
-        end = buf.size
-        probe = pos + _PIECE_BYTES
-        while probe < buf.size:
-            nl = np.flatnonzero(buf[probe:probe + (1 << 16)] == 10)
-            if nl.size:
-                end = probe + int(nl[0]) + 1
-                break
-            probe += 1 << 16
+        nl = _next_newline(buf, pos + _PIECE_BYTES)
+        end = nl + 1 if nl >= 0 else buf.size
         if buf.size - end < _PIECE_BYTES // 2:
             end = buf.size  # no small last piece
         out.append((pos, end))

@@ -40,7 +40,7 @@ from ..errors import HeadcheckError
 
 __all__ = [
     "SOKAL_C", "LAZY_LAGS", "IntegratedTime", "autocovariance", "cross_covariance",
-    "sokal_window", "initial_sequence", "variance_time", "bartlett_factor", "sokal_need",
+    "sokal_window", "initial_sequence", "exact_lags", "variance_time", "bartlett_factor", "sokal_need",
     "geyer_need", "combine_needs", "integrated_time", "n_effective", "segment_ranges", "fast_len",
     "COARSE_BLOCKS", "COARSE_SPAN", "COARSE_TOL", "COARSE_FINE_BLOCKS",
 ]
@@ -330,6 +330,18 @@ def _coarse_checked(g, d, segs, K, full, shift, blocks, tol):
     if not se > 0 or abs(sc - se) > tol * math.sqrt(2.0 * (2 * K + 1) / N) * se:
         return None
     return gc[K + 1 - k0 :]
+
+
+def exact_lags(g, coarse_beyond=None) -> int:
+    """The last lag of an autocovariance g (:func:`autocovariance`) that is computed exactly:
+    its whole range, or at most ``coarse_beyond`` when the lags beyond may come from block means.
+
+    Examples
+    --------
+    >>> exact_lags(np.ones(100)), exact_lags(np.ones(100), 16), exact_lags(np.ones(10), 16)
+    (99, 16, 9)
+    """
+    return g.size - 1 if coarse_beyond is None else min(g.size - 1, int(coarse_beyond))
 
 
 def _acov_lazy(d, segs, maxlag, need, start_lag=0, coarse_beyond=None, shift=0.0,

@@ -171,7 +171,8 @@ class DofParts:
 
     @staticmethod
     def sine_var(amplitude: float) -> float:
-        """A^2 / 2: the variance a sinusoid of amplitude A adds to D~_x (one periodic_var).
+        """A^2 / 2: the variance a sinusoid of amplitude A adds to D~_x (one periodic_var), for a
+        streaming projection's amplitude (the in-memory components carry it: ``power``).
 
         Examples
         --------
