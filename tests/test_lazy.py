@@ -3,22 +3,19 @@
 import subprocess
 import sys
 
-from headcheck._lazy import LazyModule
-
 
 def _fresh(code: str) -> str:
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
 
 
-def test_lazy_module_imports_on_first_use_only():
+def test_special_resolves_each_function_on_first_use_only():
     out = _fresh(
         "import sys\n"
-        "from headcheck._lazy import LazyModule\n"
-        "sp = LazyModule('scipy.special')\n"
+        "from headcheck._lazy import special\n"
         "before = 'scipy.special' in sys.modules\n"
-        "v = float(sp.ndtr(0.0))\n"
-        "print(before, 'scipy.special' in sys.modules, v, sp._module is sys.modules['scipy.special'])")
-    assert out == "False True 0.5 True"
+        "v = float(special.ndtr(0.0))\n"
+        "print(before, 'scipy.special' in sys.modules, v, special.ndtr is sys.modules['scipy.special'].ndtr, repr(special))")
+    assert out == "False True 0.5 True SpecialFunctions(['ndtr'])"
 
 
 def test_the_analysis_modules_do_not_import_scipy_special():
@@ -26,13 +23,6 @@ def test_the_analysis_modules_do_not_import_scipy_special():
     out = _fresh("import sys, headcheck.campaign, headcheck.risk, headcheck.plan, headcheck.method\n"
                  "print('scipy.special' in sys.modules, 'scipy.fft' in sys.modules)")
     assert out == "False False"
-
-
-def test_lazy_module_repr_says_whether_loaded():
-    m = LazyModule("json")
-    assert repr(m) == "LazyModule('json', loaded=False)"
-    assert m.dumps([1]) == "[1]"
-    assert repr(m) == "LazyModule('json', loaded=True)"
 
 
 def test_deferred_numpy_tools_are_not_run_by_scipy_special_but_load_on_use():
@@ -63,3 +53,84 @@ def test_the_command_line_defers_numpy_tools_and_help_imports_no_numpy():
         "    main(['risk', '--n', '50', '--k', '2', '--mu', '1.2'])\n"
         "print('numpy.f2py.crackfortran' in sys.modules, type(sys.modules['numpy.f2py']).__name__)")
     assert out.split() == ["False", "False", "_LazyModule"]
+
+
+# -- scipy.special's compiled functions (headcheck._lazy.special)
+
+_ARGS = {"chdtr": (3.5, 2.25), "chdtrc": (3.5, 2.25), "chdtri": (3.5, 0.01), "erfc": (0.7,), "erfinv": (0.3,),
+         "fdtrc": (2.0, 14.0, 3.1), "gammainccinv": (2.5e5, 0.3), "gammaincinv": (7.5, 0.95), "gammaln": (12.5,),
+         "ndtr": (-1.3,), "ndtri": (0.004,)}
+
+
+def test_lean_special_gives_scipy_specials_own_functions_without_importing_it():
+    """After lean_special, every listed function comes without scipy.special's package (nor its
+    array-API layer), is the very object scipy.special exports, and scipy.special and scipy.stats
+    still import and work afterwards."""
+    from headcheck._lazy import SPECIAL_FUNCTIONS
+
+    assert sorted(_ARGS) == sorted(SPECIAL_FUNCTIONS)
+    out = _fresh(
+        "import sys\n"
+        "from headcheck._lazy import special, lean_special\n"
+        "lean_special()\n"
+        f"args = {_ARGS!r}\n"
+        "vals = {k: float(getattr(special, k)(*a)) for k, a in args.items()}\n"
+        "print('scipy.special' in sys.modules, 'scipy.special._support_alternative_backends' in sys.modules)\n"
+        "import scipy.special, scipy.stats\n"
+        "print(all(getattr(special, k) is getattr(scipy.special, k) for k in args))\n"
+        "print(all(vals[k] == float(getattr(scipy.special, k)(*a)) for k, a in args.items()))\n"
+        "print(round(float(scipy.stats.chi2.sf(2.25, 3.5)), 12) == round(vals['chdtrc'], 12))")
+    assert out.split() == ["False", "False", "True", "True", "True"]
+
+
+def test_special_without_lean_imports_scipy_special_and_uses_an_imported_one():
+    out = _fresh(
+        "import sys\n"
+        "from headcheck._lazy import special, lean_special, special_ufuncs\n"
+        "v = float(special.ndtr(0.0))\n"
+        "print(v, 'scipy.special' in sys.modules, special.ndtr is sys.modules['scipy.special'].ndtr)\n"
+        "lean_special()\n"  # scipy.special is imported now: the compiled module is not loaded apart
+        "print(special_ufuncs() is None, float(special.chdtri(2.0, 0.5)) > 0)")
+    assert out.split() == ["0.5", "True", "True", "True", "True"]
+
+
+def test_headcheck_reaches_scipy_special_only_through_the_one_namespace():
+    """Every scipy.special function headcheck's code calls is listed in SPECIAL_FUNCTIONS (so the
+    command line never imports the package for one), and no module imports scipy.special itself."""
+    import re
+    from pathlib import Path
+
+    import headcheck
+    from headcheck._lazy import SPECIAL_FUNCTIONS
+
+    used, direct = set(), []
+    for p in Path(headcheck.__file__).parent.rglob("*.py"):
+        code = "\n".join(ln for ln in p.read_text().splitlines() if not ln.lstrip().startswith((">>>", "...")))
+        used |= set(re.findall(r"\bspecial\.([a-z]\w*)\(", code))
+        if p.name != "_lazy.py" and re.search(r"from scipy import special|import scipy\.special|from scipy\.special", code):
+            direct.append(p.name)
+    assert used and used <= set(SPECIAL_FUNCTIONS), used - set(SPECIAL_FUNCTIONS)
+    assert direct == []
+
+
+def test_the_command_lines_analysis_does_not_import_scipy_special(tmp_path):
+    """analyze reaches its tails and quantiles through the compiled functions only (~0.1 s less)."""
+    import numpy as np
+
+    rng = np.random.default_rng(5)
+    t = np.arange(0.0, 4000.0, 0.5)
+    h = (10.0 + 0.01 * t) % 360.0
+    (tmp_path / "t.csv").write_text("time,heading\n" + "".join(
+        f"{a:.2f},{b:.4f}\n" for a, b in zip(t, (h + rng.normal(0, 0.02, t.size)) % 360.0)))
+    (tmp_path / "r.csv").write_text("time,heading\n" + "".join(
+        f"{a:.2f},{b:.4f}\n" for a, b in zip(t, (h + rng.normal(0, 0.01, t.size)) % 360.0)))
+    out = _fresh(
+        "import sys, contextlib, io, json\n"
+        "from headcheck.cli import main\n"
+        "buf = io.StringIO()\n"
+        "with contextlib.redirect_stdout(buf):\n"
+        f"    rc = main(['analyze', '--tested', {str(tmp_path / 't.csv')!r}, '--reference', "
+        f"{str(tmp_path / 'r.csv')!r}, '--sigma-ref', '0.01', '--eps-ref', '0.01', '--sigma-max', '0.06', '--json'])\n"
+        "res = json.loads(buf.getvalue())\n"
+        "print(rc, 'scipy.special' in sys.modules, 'scipy.special._ufuncs' in sys.modules)")
+    assert out.split() == ["0", "False", "True"]

@@ -881,9 +881,10 @@ def _dispatch(argv):
     if args.command is None:
         parser.print_usage(sys.stderr)
         return 2
-    from ._lazy import defer_numpy_tools
+    from ._lazy import defer_numpy_tools, lean_special
 
     defer_numpy_tools()  # ~0.1 s off scipy.special's import (headcheck._lazy)
+    lean_special()  # and its compiled functions without the package: ~0.1 s more
     if getattr(args, "analyze", False):
         return cmd_analyze(args, run_groups)
     if args.command == "watch":

@@ -23,6 +23,7 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
+from ._lazy import special
 from .diagnostics.periodic import SCHULER_PERIOD_S  # THE Schuler period (84.4 min), s
 
 __all__ = ["mpl_text", "render", "segments_of", "envelope", "SvgPlot", "difference_figure",
@@ -767,8 +768,7 @@ def conv_uniform_normal_pdf(x, sigma, sigma_ref):
 
     p(x) = [F0((x + sqrt3 sigma)/sigma_ref) - F0((x - sqrt3 sigma)/sigma_ref)] / (2 sqrt3 sigma)
     """
-    from scipy.special import ndtr
-
+    ndtr = special.ndtr
     x = np.asarray(x, dtype=float)
     d = math.sqrt(3.0) * sigma
     # (16)

@@ -39,6 +39,7 @@ import math
 from dataclasses import dataclass, field
 
 from . import plan as _plan
+from ._lazy import special
 from .jsonout import clean as _clean
 from .models import ErrorModel, get_model
 from .reference import Reference
@@ -418,8 +419,6 @@ def _honest_part(var, ref, dofs: _Dof, P, sigma_max, scale) -> _Honest:
 
 
 def _chi2_ppf(p, dof):
-    from scipy import special
-
     return 2.0 * special.gammaincinv(0.5 * dof, p)
 
 
@@ -670,8 +669,6 @@ def tolerance_bounds(estimates, content: float = 0.997, confidence: float = 0.95
     confidence : float in (0, 1)
         gamma, the probability that the bounds hold it.
     """
-    from scipy import special
-
     content = _checks.probability("content", content)
     confidence = _checks.probability("confidence", confidence)
     est = list(estimates)

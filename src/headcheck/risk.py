@@ -40,13 +40,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._lazy import LazyModule
+from ._lazy import special
 from .jsonout import clean as _clean
 from .models import ErrorModel, get_model
 from .stats import checks as _checks
 
-# scipy.stats costs ~0.9 s to import: the tails via scipy.special, itself imported on first use
-special = LazyModule("scipy.special")
+# scipy.stats costs ~0.9 s to import: the tails via scipy.special's functions (headcheck._lazy.special)
 
 __all__ = [
     "sample_var_dx_bounded", "alpha_paper", "beta_paper", "alpha_approx", "beta_approx", "alpha_exact", "beta_exact",

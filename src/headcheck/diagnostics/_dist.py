@@ -1,5 +1,5 @@
 """The few distribution functions, the normality test and the Welch spectrum the checks use,
-on scipy.special and numpy.fft only.
+on scipy.special's compiled functions (headcheck._lazy.special) and numpy.fft only.
 
 ``scipy.stats`` and ``scipy.signal`` cost ~0.3-1 s to import (``scipy.fft`` ~0.2 s); the checks
 need only these functions. Each is the computation scipy.stats / scipy.signal performs (same formulas, same
@@ -12,39 +12,31 @@ import math
 
 import numpy as np
 
+from .._lazy import special
+
 
 def chi2_sf(x, df) -> float:
     """P(chi^2_df > x) (scipy.stats.chi2.sf)."""
-    from scipy import special
-
     return float(special.chdtrc(df, x))
 
 
 def chi2_isf(q, df) -> float:
     """x with P(chi^2_df > x) = q (scipy.stats.chi2.isf)."""
-    from scipy import special
-
     return float(special.chdtri(df, q))
 
 
 def f_sf(x, dfn, dfd) -> float:
     """P(F_{dfn, dfd} > x) (scipy.stats.f.sf)."""
-    from scipy import special
-
     return float(special.fdtrc(dfn, dfd, x))
 
 
 def norm_sf(z) -> float:
     """P(N(0, 1) > z) (scipy.stats.norm.sf)."""
-    from scipy import special
-
     return float(special.ndtr(-z))
 
 
 def norm_isf(q) -> float:
     """z with P(N(0, 1) > z) = q (scipy.stats.norm.isf)."""
-    from scipy import special
-
     return float(-special.ndtri(q))
 
 

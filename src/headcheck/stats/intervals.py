@@ -31,6 +31,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from .._lazy import special
 from .checks import non_negative, number, positive, probability
 
 __all__ = [
@@ -59,8 +60,6 @@ def k_factor(P: float = 0.997, law: str = "normal", paper_rounding: bool = True)
     if paper_rounding and abs(P - 0.997) < 1e-12:
         return 3.0 if law == "normal" else SQRT3
     if law == "normal":
-        from scipy import special
-
         return float(math.sqrt(2.0) * special.erfinv(P))
     return P * SQRT3
 
@@ -225,8 +224,6 @@ _EXACT_DOF = 1e12  # beyond this a part is treated as known exactly
 @lru_cache(maxsize=128)
 def _x_grid(dof: float) -> np.ndarray:
     """chi2(dof)/dof at the normal-score nodes _Z (weights _W)."""
-    from scipy import special
-
     a = 0.5 * dof
     lo = special.gammaincinv(a, special.ndtr(_Z[_Z < 0]))
     hi = special.gammainccinv(a, special.ndtr(-_Z[_Z >= 0]))
@@ -256,8 +253,6 @@ def _parts(var, dof, ref_var, ref_dof, periodic):
 
 
 def _chi2_logpdf(u, k):
-    from scipy import special
-
     return ((0.5 * k - 1.0) * np.log(np.where(u > 0, u, 1.0)) - 0.5 * u
             - 0.5 * k * math.log(2.0) - special.gammaln(0.5 * k))
 
@@ -276,8 +271,6 @@ def _engine_core(r, parts, density):
     law) enters through its exact cdf; the others are integrated on a product of normal-score
     grids, so that the integrand is smooth on each grid.
     """
-    from scipy import special
-
     r = np.asarray(r, dtype=float)
     const = 0.0
     rand = []
@@ -366,8 +359,6 @@ def sigma2_quantile(p, var, dof, ref_var=0.0, ref_dof=math.inf, periodic=None):
     >>> bool(abs(q - (2.0 * 99 / stats.chi2.isf(0.025, 99) - 1.0)) < 1e-12)
     True
     """
-    from scipy import special  # chdtri(df, q) = chi2.isf(q, df), without scipy.stats' import cost
-
     p = probability("p", p)
     parts = _parts(var, dof, ref_var, ref_dof, periodic)
     var, ref_var = parts[0][0] if periodic is None else np.asarray(var, float), parts[-1][0]
