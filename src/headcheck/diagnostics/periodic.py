@@ -270,7 +270,9 @@ def _wave_peak(run: Run, alpha, include_insignificant) -> PeriodicComponent | No
     nu = max(2.0 * K / WELCH_EDOF_HANN, 2.0)
     W = BASELINE_HALF_WIDTH
     Ppad = np.pad(P, W, mode="edge")
-    base = np.median(sliding_window_view(Ppad, 2 * W + 1), axis=1)
+    # the running median of 2W + 1 bins: the middle of each window's partition (np.median's own
+    # value for an odd count, without its masked-array check, which imports numpy.ma)
+    base = np.partition(sliding_window_view(Ppad, 2 * W + 1), W, axis=1)[:, W]
     base = base / (chi2_isf(0.5, nu) / nu)  # the median of chi^2_nu / nu
     band = (f >= 1.0 / hi_p) & (f <= 1.0 / lo_p)
     nbins = int(band.sum())
