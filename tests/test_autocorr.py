@@ -174,6 +174,38 @@ def test_lazy_autocovariance_gives_the_full_lag_statistics(kind):
         assert b.tau == pytest.approx(a.tau, rel=1e-12)
 
 
+@pytest.mark.parametrize("phi, skipped", [(0.0, False), (0.3, False), (0.998, True)])
+def test_the_probe_skips_only_a_first_try_that_would_fail_and_keeps_the_statistics(phi, skipped, monkeypatch):
+    """A long series first tries the first lazy lag range on a probe: a correlation far longer
+    than that range (AR(0.998): tau ~ 1000, Sokal's window ~5000 lags) skips the whole-series try
+    at LAZY_LAGS[0]; a short one (white, AR(0.3)) keeps it. The rule's statistics are those of
+    the full lag range either way."""
+    rng = np.random.default_rng(83)
+    n = ac.PROBE_RATIO * ac.PROBE_LAGS_FACTOR * ac.LAZY_LAGS[0] + 5000
+    d = ar1(rng, phi, n) if phi else rng.standard_normal(n)
+    d -= d.mean()
+    need = ac.combine_needs(ac.sokal_need, ac.geyer_need)
+    tries = []
+    real = ac._acov_segments
+
+    def spy(x, segs, m, shift):
+        tries.append((sum(b - a for a, b in segs), m))
+        return real(x, segs, m, shift)
+
+    monkeypatch.setattr(ac, "_acov_segments", spy)
+    lazy = ac.autocovariance(d, n // 4, demean=False, need=need)
+    monkeypatch.setattr(ac, "_acov_segments", real)
+    first_full = (n, ac.LAZY_LAGS[0]) in tries
+    assert tries[0] == (ac.PROBE_LAGS_FACTOR * ac.LAZY_LAGS[0], ac.LAZY_LAGS[0])  # the probe
+    assert first_full is not skipped
+    full = ac.autocovariance(d, min(n // 4, 40_000), demean=False)
+    rf, rl = full / full[0], lazy / lazy[0]
+    for rule in (lambda r: ac.sokal_window(r * r), ac.initial_sequence):
+        a, b = rule(rf), rule(rl)
+        assert (a.window, a.converged) == (b.window, b.converged)
+        assert b.tau == pytest.approx(a.tau, rel=1e-12)
+
+
 def test_bad_segments_are_refused():
     x = np.zeros(10)
     with pytest.raises(HeadcheckError, match="outside"):

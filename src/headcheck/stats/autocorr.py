@@ -42,7 +42,7 @@ __all__ = [
     "SOKAL_C", "LAZY_LAGS", "IntegratedTime", "autocovariance", "cross_covariance",
     "sokal_window", "initial_sequence", "exact_lags", "variance_time", "bartlett_factor", "sokal_need",
     "geyer_need", "combine_needs", "integrated_time", "n_effective", "segment_ranges", "fast_len",
-    "COARSE_BLOCKS", "COARSE_SPAN", "COARSE_TOL", "COARSE_FINE_BLOCKS",
+    "COARSE_BLOCKS", "COARSE_SPAN", "COARSE_TOL", "COARSE_FINE_BLOCKS", "PROBE_LAGS_FACTOR", "PROBE_RATIO",
 ]
 
 #: Sokal's window constant: the lag sum stops at the first M with M >= C * tau(M).
@@ -54,6 +54,15 @@ SOKAL_C = 5.0
 #: a failed short try costs nearly as much as a longer one that succeeds: 2^10 lags first
 #: (enough for most residuals), then a factor 16 at a time.
 LAZY_LAGS = (1 << 10, 1 << 14, 1 << 17, 1 << 19)
+#: ... but a long series first tries the first of those ranges on a probe: the first
+#: PROBE_LAGS_FACTOR x LAZY_LAGS[0] samples of its longest segment (~1 ms), when the series has at
+#: least PROBE_RATIO times that many. When the rule is not decided there either (a correlation far
+#: longer than the range: the heading-rate term of an uncorrected clock offset, ~1400 lags on the
+#: 12 h bench pair, ~1360 on the probe), the whole-series try, a pass over the series (~35 ms on
+#: 2 M samples) that would fail too, is skipped. Only which tries are made changes (the returned
+#: statistics are the rule's, whatever range decides it).
+PROBE_LAGS_FACTOR = 64
+PROBE_RATIO = 16
 
 #: Smallest block of the blocked transform (a power of 2): shorter blocks cost more in overhead.
 _MIN_BLOCK_LOG2 = 8
@@ -344,6 +353,22 @@ def exact_lags(g, coarse_beyond=None) -> int:
     return g.size - 1 if coarse_beyond is None else min(g.size - 1, int(coarse_beyond))
 
 
+def _probe_need(d, segs, need, shift) -> int:
+    """need() on the first lazy lag range of a probe (see PROBE_LAGS_FACTOR): the lags the rule
+    takes there when that is more than the range, else 0 (decided there, or a series too short
+    for a probe)."""
+    m = LAZY_LAGS[0]
+    P = PROBE_LAGS_FACTOR * m
+    a, b = max(segs, key=lambda s: s[1] - s[0])
+    if b - a < P or sum(e - s for s, e in segs) < PROBE_RATIO * P:
+        return 0
+    g = _acov_segments(d, [(a, a + P)], m, shift)
+    if not g[0] > 0:
+        return 0
+    h = int(need(g / g[0]))
+    return h if h > m else 0
+
+
 def _acov_lazy(d, segs, maxlag, need, start_lag=0, coarse_beyond=None, shift=0.0,
                coarse_blocks=COARSE_BLOCKS, coarse_tol=None) -> np.ndarray:
     """_acov_segments up to `maxlag`, computed only as far as ``need`` says (see the module);
@@ -354,6 +379,8 @@ def _acov_lazy(d, segs, maxlag, need, start_lag=0, coarse_beyond=None, shift=0.0
     full = int(min(maxlag, longest - 1))
     coarse = coarse_beyond is not None and 4 * int(coarse_beyond) < full
     hint = int(start_lag)
+    if hint <= LAZY_LAGS[0] < full // 4:
+        hint = max(hint, _probe_need(d, segs, need, shift))
     g = None
     for m in LAZY_LAGS:
         if coarse and m > coarse_beyond:
