@@ -29,7 +29,11 @@ the benchmark's own memory does not leak into the figure):
   to float), timed in a fresh interpreter on its first PYNMEA2_LINES lines and extrapolated
   per line to the whole file (stated in the table); ``nmea`` should be >= 30x faster.
 
-Time is the best of N runs (N = 3 up to 12 h, 1 above), peak RSS the largest of those runs.
+Time is the best of N runs (N = 3 up to 12 h, 1 above, ``--repeat``), peak RSS the largest of those
+runs. The runs go in rounds, each mode once per round in an order rotated from round to round, so
+that on a machine whose speed drifts every mode's best samples the same phases as the naive
+pipeline's; the summary also gives the median over the rounds of each mode's time over the naive
+time of the same round.
 Before timing, each mode runs once on a 6-minute pair (kernels loaded or compiled; that
 first-run time is printed, not tabled). In-memory modes are skipped with a message when 1.3 x
 the RAM they would need (the growth per line measured on the shorter lengths, scaled) is not
@@ -262,6 +266,12 @@ def summary(mode, stdout):
     return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in out.items()}
 
 
+def _rounds(row) -> str:
+    """The median of a mode's same-round ratios to the naive run, when there are several rounds."""
+    x = row.get("x_naive_rounds")
+    return f" (median of its {row['repeat']} same-round ratios: {x:.2f})" if x is not None and row["repeat"] > 1 else ""
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", default="1,12,120", help="comma-separated lengths in hours (default 1,12,120)")
@@ -330,6 +340,7 @@ def main(argv=None):
                       f"at 50 Hz) in {time.perf_counter() - t0:.1f} s", flush=True)
             repeat = a.repeat or (3 if hours <= 12 else 1)
             size_rows = {}
+            todo = {}
             for mode, cmd in commands(hc, paths, a.offset, nt).items():
                 if mode not in modes:
                     continue
@@ -339,21 +350,37 @@ def main(argv=None):
                     print(f"  {mode}: skipped, it would need ~{est:.0f} MB of RAM and {avail:.0f} MB are "
                           f"available", flush=True)
                     continue
-                try:
-                    runs = [run(cmd, tmp.name) for _ in range(1 if mode == "pynmea2" else repeat)]
-                except RuntimeError as e:
-                    print(f"  {mode}: failed, skipped at {hours:g} h:\n{str(e)[-1500:]}", flush=True)
+                todo[mode] = cmd
+            # rounds: each mode once per round, in an order rotated from round to round, so that
+            # every mode's best of N samples the same phases of a busy machine as the naive one
+            order = list(todo)
+            runs = {m: [] for m in order}
+            for k in range(repeat):
+                for mode in order[k % len(order):] + order[: k % len(order)]:
+                    if mode not in runs or (mode == "pynmea2" and runs[mode]):
+                        continue
+                    try:
+                        runs[mode].append(dict(run(todo[mode], tmp.name), round=k))
+                    except RuntimeError as e:
+                        print(f"  {mode}: failed, skipped at {hours:g} h:\n{str(e)[-1500:]}", flush=True)
+                        del runs[mode]
+            naive_by_round = {r["round"]: r["s"] for r in runs.get("naive", [])}
+            for mode in order:
+                if mode not in runs:
                     continue
-                best = min(runs, key=lambda r: r["s"])
-                peak = max(r["peak_mb"] for r in runs)
+                rs = runs[mode]
+                best = min(rs, key=lambda r: r["s"])
+                peak = max(r["peak_mb"] for r in rs)
                 if mode == "pynmea2":  # the whole file's parse time, extrapolated from the timed lines
                     best = dict(best, s=summary(mode, best["stdout"])["extrapolated_s"])
                 if mode not in ("stream", "pynmea2") and nt >= 2 * nt_warm:
                     slope[mode] = max(slope.get(mode, 0.0), (peak - base[mode]) / (nt - nt_warm))
-                size_rows[mode] = {"hours": hours, "mode": mode, "repeat": repeat, "s": best["s"],
-                                   "all_s": [r["s"] for r in runs],
+                paired = [r["s"] / naive_by_round[r["round"]] for r in rs if r["round"] in naive_by_round]
+                size_rows[mode] = {"hours": hours, "mode": mode, "repeat": len(rs), "s": best["s"],
+                                   "all_s": [r["s"] for r in rs],
+                                   "x_naive_rounds": float(np.median(paired)) if paired and mode != "pynmea2" else None,
                                    "peak_mb": peak, "summary": summary(mode, best["stdout"])}
-                print(f"  {mode:<7} best of {repeat}: {best['s']:.2f} s, peak RSS {peak:.0f} MB; "
+                print(f"  {mode:<7} best of {len(rs)}: {best['s']:.2f} s, peak RSS {peak:.0f} MB; "
                       f"{size_rows[mode]['summary']}", flush=True)
             nv = size_rows.get("naive")
             for r in size_rows.values():
@@ -382,15 +409,15 @@ def main(argv=None):
               f"(target: within 10 %)")
     m12 = by.get((12.0, "memory"))
     if m12 and m12["x_naive"] is not None:
-        print(f"12 h in memory: {m12['x_naive']:.2f} x naive (target <= 1.0), peak RSS {m12['peak_mb']:.0f} MB "
-              f"(target < 400)")
+        print(f"12 h in memory: {m12['x_naive']:.2f} x naive{_rounds(m12)} (target <= 1.0), peak RSS "
+              f"{m12['peak_mb']:.0f} MB (target < 400)")
     d12 = by.get((12.0, "default"))
     if d12 and d12["x_naive"] is not None:
         print(f"12 h in memory without --offset (the default, no clock-offset estimate): {d12['x_naive']:.2f} x "
-              f"naive (target <= 1.0), peak RSS {d12['peak_mb']:.0f} MB (target < 400)")
+              f"naive{_rounds(d12)} (target <= 1.0), peak RSS {d12['peak_mb']:.0f} MB (target < 400)")
     n12, p12 = by.get((12.0, "nmea")), by.get((12.0, "pynmea2"))
     if n12 and n12["x_naive"] is not None:
-        print(f"12 h NMEA pair in memory: {n12['x_naive']:.2f} x naive (target <= 1.0), peak RSS "
+        print(f"12 h NMEA pair in memory: {n12['x_naive']:.2f} x naive{_rounds(n12)} (target <= 1.0), peak RSS "
               f"{n12['peak_mb']:.0f} MB (target < 400)")
     if n12 and p12:
         print(f"pynmea2 on the tested NMEA file alone (extrapolated from {PYNMEA2_LINES} lines): {p12['s']:.1f} s, "

@@ -303,6 +303,17 @@ def test_a_full_stdout_is_one_line_exit_2(args):
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "No space left" in p.stderr
 
 
+def test_the_command_ends_with_mains_exit_code_and_its_whole_output(capsys):
+    """The console command (cli.console: main, then a hard exit) keeps main's exit code and every
+    byte main wrote, through a pipe."""
+    big = ["plan", "--k", "1.5", "--eps-ref", "0.01", "--n", "10000", "--json"]
+    p = subprocess.run([sys.executable, "-m", "headcheck.cli", *big], capture_output=True, text=True)
+    code, out, _ = run(big, capsys)
+    assert p.returncode == code == 0 and p.stdout == out and json.loads(p.stdout)
+    p = subprocess.run([sys.executable, "-m", "headcheck.cli", "analyze", "--bogus"], capture_output=True, text=True)
+    assert p.returncode == 2 and "--bogus" in p.stderr
+
+
 # ------------------------------------------------------------------ help (issue 14)
 def _subparsers():
     import argparse

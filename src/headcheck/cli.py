@@ -937,5 +937,20 @@ def main(argv=None):
         return 2
 
 
+def console() -> None:
+    """The ``headcheck`` command: :func:`main`, then the output streams flushed and the process
+    ended at once (``os._exit``, as mypy's ``hard_exit``): the interpreter's own teardown, freeing
+    every object and module one by one, cost ~30 ms after a 12 h analysis, and nothing is left
+    to it (files are written and closed, temporary folders removed, worker threads idle, before
+    main returns)."""
+    code = main()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed or broken stream: nothing more can be said on it
+            code = code or 2
+    os._exit(code if isinstance(code, int) else 2)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()
