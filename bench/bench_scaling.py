@@ -425,7 +425,7 @@ def main(argv=None):
     s120 = by.get((120.0, "stream"))
     if s120:
         print(f"120 h streaming: {s120['s']:.1f} s (target < 60)")
-    reps = sorted({(r["hours"], r["repeat"]) for r in rows})
+    reps = sorted({(r["hours"], r["repeat"]) for r in rows if r["mode"] != "pynmea2"})  # (pynmea2: one run)
     how = ", ".join(f"{h:g} h best of {n}" if n > 1 else f"{h:g} h one run" for h, n in reps)
     label = {"memory": "`analyze` (in memory)", "default": "`analyze` without `--offset` (in memory)", "stream": "`analyze --stream`", "naive": "naive pandas + np.interp",
              "nmea": "`analyze`, NMEA pair (in memory)",

@@ -527,6 +527,41 @@ def test_nmea_newline_inside_a_fixed_width_row(tmp_path, monkeypatch, col):
     assert fast.lines == 401 and accounted(fast)
 
 
+@pytest.mark.parametrize("threads", ["1", "2"])
+@pytest.mark.parametrize("bad_row", [None, 1234])
+def test_two_fixed_csv_files_read_at_once_share_the_pool_and_keep_their_own_layouts(tmp_path, monkeypatch,
+                                                                                    threads, bad_row):
+    """read_many of two fixed-layout CSV files with different layouts of the same line length
+    (their pieces are jobs of one pool, each thread keeping a buffer and a template per file):
+    both are decoded on the fixed path, each into its own log, the same as reading it alone; a
+    bad row sends only its own file to the general path."""
+    import headcheck.readers as R
+
+    monkeypatch.setenv("HEADCHECK_THREADS", threads)
+    monkeypatch.setattr(R.table, "FIXED_PIECE_BYTES", 2048)
+    rng = np.random.default_rng(12)
+    n = 6000
+    t = 1717200000.0 + np.arange(n) * 0.01
+    a = tmp_path / "a.csv"
+    a.write_text("time,heading\n" + "".join(f"{x:.3f},{y:07.3f}\n" for x, y in zip(t, rng.uniform(0, 359.9, n))))
+    rows = [f"{y:08.4f},{x:.2f}\n" for x, y in zip(t[::2], rng.uniform(0, 359.9, n // 2))]
+    if bad_row is not None:
+        rows[bad_row] = rows[bad_row][:3] + "z" + rows[bad_row][4:]
+    b = tmp_path / "b.csv"
+    b.write_text("heading,time\n" + "".join(rows))
+    assert len(rows[0]) == len(a.read_text().splitlines()[1]) + 1  # the same line length
+    fast = {}
+    real = R.table.fixed_csv_file
+    monkeypatch.setattr(R.table, "fixed_csv_file",
+                        lambda src, *a, **k: fast.setdefault(Path(src.path).name, real(src, *a, **k)))
+    both = R.read_many([(a, {}), (b, {})])
+    assert fast["a.csv"] is not None and (fast["b.csv"] is None) == (bad_row is not None)
+    monkeypatch.setattr(R.table, "fixed_csv_file", real)
+    for log, p in zip(both, (a, b)):
+        assert_same_log(log, read_heading(p))
+    assert both[0].n == n and both[1].n == n // 2 - (bad_row is not None)
+
+
 @pytest.mark.parametrize("jit", ["always", "0"])
 @pytest.mark.parametrize("piece", [4096, 1 << 20])
 @pytest.mark.parametrize("bad_row", [None, 4321])

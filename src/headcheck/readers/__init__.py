@@ -82,9 +82,9 @@ def read_many(items) -> list:
     The same file with the same options (tested and reference, or two runs) is read once and
     its log returned for each item; the same table with different ``heading_column`` values
     (several channels of one logger export) is also read once. The reads run on two threads
-    (the parsers release the GIL); an NMEA file's pieces are parsed on the readers' shared
-    pool (:mod:`._pool`), so two files of unequal size share the cores piece by piece instead
-    of one file per core. If a read fails, the error of the first failing item (in list
+    (the parsers release the GIL); the pieces of an NMEA file and of a fixed-layout CSV file are
+    parsed on the readers' shared pool (:mod:`._pool`), so two files of unequal size share the
+    cores piece by piece instead of one file per core. If a read fails, the error of the first failing item (in list
     order) is raised after all have finished.
     """
     items = [(p, dict(kw or {})) for p, kw in items]

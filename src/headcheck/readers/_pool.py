@@ -19,7 +19,7 @@ import threading
 
 from .._threads import cores
 
-__all__ = ["MAX_WORKERS", "workers", "pool", "submit"]
+__all__ = ["MAX_WORKERS", "workers", "pool", "submit", "map_ordered"]
 
 #: Most worker threads (see the module docstring).
 MAX_WORKERS = 4
@@ -49,3 +49,24 @@ def pool():
 def submit(fn, *args):
     """``fn(*args)`` on the pool, in a copy of the caller's context: a Future."""
     return pool().submit(contextvars.copy_context().run, fn, *args)
+
+
+def map_ordered(fn, items) -> list:
+    """``[fn(x) for x in items]``, each a job on the pool (on the calling thread when the pool has
+    one worker or there is one item); the results in the order of items, all finished before the
+    first exception (in that order) is raised, as :func:`headcheck._threads.run`. The caller
+    waits: it must not be one of the pool's workers.
+
+    Examples
+    --------
+    >>> map_ordered(lambda i: i * i, range(4))
+    [0, 1, 4, 9]
+    """
+    items = list(items)
+    if workers() < 2 or len(items) < 2:
+        return [fn(x) for x in items]
+    from concurrent.futures import wait
+
+    futs = [submit(fn, x) for x in items]
+    wait(futs)
+    return [f.result() for f in futs]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import re
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +16,7 @@ from ..angles import to_deg, unit_factor
 from ..errors import InputError
 from ._bytes import (_POW10, _compact_lines, _digits_value, _rate_times, _rows_match, _strip, _wrap360,
                      parse_iso)
+from . import _pool
 from ._log import HeadingLog
 from ._source import HEAD_BYTES, Source, _open_fd, open_source
 from ._tally import Code, LineRange, Reason, Tally, _clean_counts, _repair_order
@@ -559,33 +561,42 @@ def fixed_csv_file(src: Source, off: int, sep: str, names, columns):
         args = _kernel_layout(*tpl, columns) if K is not None else None
         out = np.empty((len(columns), n))
         R = max(1, min(FIXED_PIECE_BYTES // P, n))
-        starts = list(range(0, n, R))
-        workers = min(2, cores()) if len(starts) > 1 else 1
+        own: dict = {}  # per thread: its piece buffer and scratch (of this file's template), reused
+        failed: list = []
 
-        def work(w):
-            """Pieces w, w + workers, ...: read into this worker's buffer, decode, store."""
-            buf = np.empty(R * P, dtype=np.uint8)
-            scratch = np.empty((len(columns), R)) if K is not None else {}
+        def piece(r0):
+            """Rows r0 .. r0 + R: read into this thread's buffer, decode, store; False when a row
+            does not fit the template (then the pieces not yet begun are not decoded)."""
+            if failed:
+                return False
+            mine = own.get(threading.get_ident())
+            if mine is None:
+                mine = own[threading.get_ident()] = (
+                    np.empty(R * P, dtype=np.uint8), np.empty((len(columns), R)) if K is not None else {})
+            buf, scratch = mine
             mv = memoryview(buf)
-            for r0 in starts[w::workers]:
-                rows = min(R, n - r0)
-                want, got = rows * P, 0
-                while got < want:
-                    g = os.preadv(fd, [mv[got:want]], off + r0 * P + got)
-                    if g <= 0:
-                        raise InputError(src.path, f"file changed while being read ({src.size} bytes when "
-                                         f"opened, {off + r0 * P + got} read)")
-                    got += g
-                if K is None:
-                    if not _decode_rows(buf[:want].reshape(rows, P), tpl, columns, out, r0, scratch):
-                        return False
-                    continue
-                if not K.fixed_rows_decode(buf, P, 0, rows, *args, scratch):
-                    return False
-                out[:, r0:r0 + rows] = scratch[:, :rows]
-            return True
+            rows = min(R, n - r0)
+            want, got = rows * P, 0
+            while got < want:
+                g = os.preadv(fd, [mv[got:want]], off + r0 * P + got)
+                if g <= 0:
+                    raise InputError(src.path, f"file changed while being read ({src.size} bytes when "
+                                     f"opened, {off + r0 * P + got} read)")
+                got += g
+            if K is None:
+                ok = _decode_rows(buf[:want].reshape(rows, P), tpl, columns, out, r0, scratch)
+            else:
+                ok = K.fixed_rows_decode(buf, P, 0, rows, *args, scratch)
+                if ok:
+                    out[:, r0:r0 + rows] = scratch[:, :rows]
+            if not ok:
+                failed.append(r0)
+            return ok
 
-        ok = all(run([lambda w=w: work(w) for w in range(workers)]))
+        # the pieces are jobs of the readers' pool, shared with the other files read at once
+        # (read_many): both cores work until the last piece of either file, instead of two
+        # threads per file (four on two cores, the shorter file's done first)
+        ok = all(_pool.map_ordered(piece, range(0, n, R)))
         if not ok:
             return None
         if os.fstat(fd).st_size != src.size:
