@@ -1,7 +1,6 @@
 """The command line: JSON keys the users' scripts depend on, one-line errors, exit codes."""
 import json
 import math
-import os
 import subprocess
 import sys
 

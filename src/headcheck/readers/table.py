@@ -11,7 +11,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import kernels
-from .._threads import cores, run
 from ..angles import to_deg, unit_factor
 from ..errors import InputError
 from ._bytes import (_POW10, _compact_lines, _digits_value, _rate_times, _rows_match, _strip, _wrap360,
