@@ -944,12 +944,13 @@ def console() -> None:
     to it (files are written and closed, temporary folders removed, worker threads idle, before
     main returns)."""
     code = main()
+    code = 0 if code is None else code if isinstance(code, int) else 1  # as sys.exit(code)
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
         except (OSError, ValueError):  # a closed or broken stream: nothing more can be said on it
             code = code or 2
-    os._exit(code if isinstance(code, int) else 2)
+    os._exit(code)
 
 
 if __name__ == "__main__":
