@@ -521,3 +521,35 @@ def test_fixed_layout_equals_general_scan_on_logger_layouts(tmp_path_factory, mo
         return
     assert_same_log(fast, read_general(p, monkeypatch))
     assert accounted(fast)
+
+
+@pytest.mark.parametrize("piece", [4096, 1 << 22])
+def test_logger_stamps_leading_digits_checked_as_literals_keep_every_value(tmp_path, monkeypatch, piece):
+    """A group's decimal stamps share leading digits with its last row: they are checked as
+    literals instead of decoded (nmea_fixed._fix_stamp_lead). Stamps that cross a digit boundary
+    (…09999.99 -> …10000.00), rows out of time order with other leading digits, and a group
+    whose first and last rows differ in the first digit all give the general scan's log, value
+    for value."""
+    import headcheck.readers.nmea as N
+
+    monkeypatch.setattr(N, "_PIECE_BYTES", piece)
+    rng = np.random.default_rng(21)
+    n = 6000
+    t = 1717209990.0 + np.arange(n) * 0.01  # crosses ...9999.99 -> ...10000.00 at i = 999
+    t[[500, 3000]] = [1617200000.25, 1717200000.5]  # out of order (dropped, counted), other leading digits
+    heads = rng.uniform(0, 359.999, n)
+    rows = [f"{a:.2f},{sen(f'HEHDT,{h:07.3f},T')}" for a, h in zip(t, heads)]
+    rows[-1] = f"{1517200000.0:.2f},{sen('HEHDT,001.000,T')}"  # the last row differs from the first at once
+    p = write(tmp_path, "lead.nmea", rows)
+    calls = []
+    real = nmea_fixed._fix_stamp_lead
+    monkeypatch.setattr(nmea_fixed, "_fix_stamp_lead", lambda tp, M, r: calls.append(real(tp, M, r)) or calls[-1])
+    log = read_nmea(p)
+    assert any(tp.stamp_lead for tp in calls)  # leading digits were fixed in some group
+    monkeypatch.setattr(nmea_fixed, "_fix_stamp_lead", real)
+    ref = read_general(p, monkeypatch)
+    assert_same_log(log, ref)
+    keep = np.ones(n, dtype=bool)
+    keep[[500, 3000, n - 1]] = False  # the rows that go back in time
+    np.testing.assert_array_equal(log.t, [float(f"{a:.2f}") for a in t[keep]])  # the decimals as written
+    assert log.n == n - 3 and accounted(log)
