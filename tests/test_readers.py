@@ -624,3 +624,21 @@ def test_a_long_logs_reader_hands_its_freed_buffers_back(tmp_path, monkeypatch):
     assert calls == [1]
     R.read_many([(long_, {"heading_column": "heading"}), (long_, {"heading_column": 1})])
     assert calls == [1, 1]  # one table read once for both columns, trimmed once
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 10**13 - 1), min_size=2, max_size=40), st.integers(0, 6), st.booleans())
+def test_lead_digits_value_is_the_digits_value(values, spread, sort):
+    """_lead_digits_value gives _digits_value's integers whether or not the rows share their
+    leading digits (a value range of 10**spread around a base; sorted or not)."""
+    from headcheck.readers._bytes import _digits_value, _lead_digits_value
+
+    base = values[0]
+    vals = [min(10**13 - 1, base + v % (10**spread)) for v in values]
+    if sort:
+        vals.sort()
+    rows = [f"{v:013d}".encode() + b",x\n" for v in vals]
+    M = np.frombuffer(b"".join(rows), dtype=np.uint8).reshape(len(rows), -1)
+    cols = list(range(13))
+    np.testing.assert_array_equal(_lead_digits_value(M, cols), _digits_value(M, cols))
+    np.testing.assert_array_equal(_lead_digits_value(M, cols), vals)

@@ -524,12 +524,13 @@ def test_fixed_layout_equals_general_scan_on_logger_layouts(tmp_path_factory, mo
 
 
 @pytest.mark.parametrize("piece", [4096, 1 << 22])
-def test_logger_stamps_leading_digits_checked_as_literals_keep_every_value(tmp_path, monkeypatch, piece):
-    """A group's decimal stamps share leading digits with its last row: they are checked as
-    literals instead of decoded (nmea_fixed._fix_stamp_lead). Stamps that cross a digit boundary
-    (…09999.99 -> …10000.00), rows out of time order with other leading digits, and a group
+def test_logger_stamps_leading_digits_checked_at_once_keep_every_value(tmp_path, monkeypatch, piece):
+    """A group's decimal stamps that share leading digits on every line have them checked at
+    once, not decoded (readers._bytes._lead_digits_value). Stamps that cross a digit boundary
+    (...09999.99 -> ...10000.00), rows out of time order with other leading digits, and a group
     whose first and last rows differ in the first digit all give the general scan's log, value
     for value."""
+    import headcheck.readers._bytes as B
     import headcheck.readers.nmea as N
 
     monkeypatch.setattr(N, "_PIECE_BYTES", piece)
@@ -542,11 +543,14 @@ def test_logger_stamps_leading_digits_checked_as_literals_keep_every_value(tmp_p
     rows[-1] = f"{1517200000.0:.2f},{sen('HEHDT,001.000,T')}"  # the last row differs from the first at once
     p = write(tmp_path, "lead.nmea", rows)
     calls = []
-    real = nmea_fixed._fix_stamp_lead
-    monkeypatch.setattr(nmea_fixed, "_fix_stamp_lead", lambda tp, M, r: calls.append(real(tp, M, r)) or calls[-1])
+    real = B._shared_lead
+    monkeypatch.setattr(B, "_shared_lead", lambda M, cols: calls.append(real(M, cols)) or calls[-1])
     log = read_nmea(p)
-    assert any(tp.stamp_lead for tp in calls)  # leading digits were fixed in some group
-    monkeypatch.setattr(nmea_fixed, "_fix_stamp_lead", real)
+    if piece == 4096:
+        assert any(k >= 6 for k, _ in calls)  # leading digits were checked at once in some group
+    else:  # one group, whose first and last rows differ in the first digit
+        assert calls and all(k == 0 for k, _ in calls)
+    monkeypatch.setattr(B, "_shared_lead", real)
     ref = read_general(p, monkeypatch)
     assert_same_log(log, ref)
     keep = np.ones(n, dtype=bool)

@@ -279,6 +279,42 @@ def _digits_value(M, cols):
     return val
 
 
+def _shared_lead(M, cols) -> tuple[int, int]:
+    """(k, value): the first k digit columns of ``cols`` (consecutive columns, k <= 8) hold the
+    same digits in every row of M (validated digits), and their integer; (0, 0) when not.
+
+    The first and last rows propose the digits; one unaligned 8-byte load per row, masked to
+    those k bytes, checks them all (three numpy passes instead of the 2 k of decoding them)."""
+    n, P = M.shape
+    if n < 2 or not M.flags.c_contiguous or cols[0] + 8 > P:
+        return 0, 0
+    first, last = M[0], M[-1]
+    k = 0
+    while (k < min(8, len(cols)) and cols[k] == cols[0] + k and first[cols[k]] == last[cols[k]]):
+        k += 1
+    if k < 2:  # (one digit: its check costs what decoding it does)
+        return 0, 0
+    words = np.ndarray((n,), dtype="<u8", buffer=M.reshape(-1), offset=cols[0], strides=(P,))
+    mask = (1 << (8 * k)) - 1
+    want = int.from_bytes(bytes(first[cols[0]:cols[0] + k]), "little")
+    if not bool(np.all((words & np.uint64(mask)) == np.uint64(want))):
+        return 0, 0
+    return k, int(bytes(first[cols[0]:cols[0] + k]).decode("ascii"))
+
+
+def _lead_digits_value(M, cols):
+    """:func:`_digits_value` of the digit columns ``cols``, the leading ones that every row
+    shares (:func:`_shared_lead`) checked and added as one integer instead of decoded: the same
+    int64 values."""
+    k, lead = _shared_lead(M, cols)
+    if not k:
+        return _digits_value(M, cols)
+    rest = cols[k:]
+    val = _digits_value(M, rest) if rest else np.zeros(M.shape[0], dtype=np.int64)
+    val += lead * 10 ** len(rest)
+    return val
+
+
 def _rows_match(M, tmpl, lim, scratch=None, block_bytes=1 << 20):
     """Rows of M where ``byte ^ tmpl < lim`` in every column (1: literal, 10: digit, 255: any),
     compared ``block_bytes`` at a time.

@@ -8,12 +8,13 @@ the general scan (:mod:`headcheck.readers.nmea`), which gives the same result fo
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import InputError
-from ._bytes import _DIGITS, _HEX, _HEXCH, _POW10, _digits_value, _line_bounds, _rows_match, parse_iso
+from ._bytes import (_DIGITS, _HEX, _HEXCH, _POW10, _digits_value, _lead_digits_value, _line_bounds, _rows_match,
+                     parse_iso)
 from ._tally import LineRange, Tally
 from .stamps import civil_seconds, fixed_stamp_layout, split_prefix
 
@@ -123,7 +124,6 @@ class _Template:
     stamp_off: int = 0  # column of the stamp's first byte (after a label word)
     form: object = None  # the StampForm of a "form" stamp
     stamp_layout: dict | None = None  # fields' digit columns (stamps.fixed_stamp_layout), or None
-    stamp_lead: int = 0  # a "dec" stamp's leading digits fixed as literals (_fix_stamp_lead), as an integer
 
 
 def _dec_layout(b: bytes, width: int):
@@ -237,28 +237,6 @@ def _make_template(line: bytes, period: int, allow_missing_checksum: bool, only_
                      stamp_layout=fixed_stamp_layout(stamp_b, form) if stamp in ("iso", "form") else None)
 
 
-def _fix_stamp_lead(tp: _Template, M, r: int) -> _Template:
-    """The template with a decimal stamp's leading digits that row r and the group's last row
-    share made literal columns (their integer in ``stamp_lead``): in a group of logger-stamped
-    lines in time order every row has them (a 4 MiB piece of a 100 Hz log spans ~20 min: 6 of 13
-    digits), so they are checked with the other literals instead of decoded; a row that differs
-    there does not fit the template and takes the general scan, as any other misfit."""
-    if tp.stamp != "dec" or M.shape[0] < 2:
-        return tp
-    first, last = M[r], M[-1]
-    k = 0
-    while k < len(tp.stamp_cols) and first[tp.stamp_cols[k]] == last[tp.stamp_cols[k]]:
-        k += 1
-    if k == 0:
-        return tp
-    lead_cols = tp.stamp_cols[:k]
-    tm, lim = tp.tmpl.copy(), tp.lim.copy()
-    tm[lead_cols] = first[lead_cols]
-    lim[lead_cols] = 1
-    lead = int(bytes(first[lead_cols]).decode("ascii"))
-    return replace(tp, tmpl=tm, lim=lim, stamp_cols=tp.stamp_cols[k:], stamp_lead=lead)
-
-
 def _iso_fixed(M, tp: _Template):
     """parse_iso (or the template's stamp form) on the stamp columns of M (rows of one template).
 
@@ -318,10 +296,9 @@ def _fast_rows(M, tp: _Template):
     np.divide(_digits_value(M, tp.field_cols), _POW10[tp.field_nfrac], out=h)  # int64 -> float64, then /
     ok &= (h >= 0.0) & (h <= 360.0)
     if tp.stamp == "dec":
-        v = _digits_value(M, tp.stamp_cols) if tp.stamp_cols else np.zeros(n, dtype=np.int64)
-        if tp.stamp_lead:
-            v += tp.stamp_lead * 10 ** len(tp.stamp_cols)  # the literal leading digits (exact in int64)
-        np.divide(v, _POW10[tp.stamp_nfrac], out=t)
+        # (a logger stamp's leading digits, the same on every line of a group in time order:
+        # checked at once, not decoded)
+        np.divide(_lead_digits_value(M, tp.stamp_cols), _POW10[tp.stamp_nfrac], out=t)
     elif tp.stamp in ("iso", "form"):
         tt, tok = _iso_fixed(M, tp)
         t[:] = tt
@@ -340,7 +317,6 @@ def _fast_group(M, L, period, allow_missing_checksum, only_key, ctx=None):
             break
     if tp is None:
         return None
-    tp = _fix_stamp_lead(tp, M, r)
     ok, t, h = _fast_rows(M, tp)
     return tp, ok, t, h
 

@@ -13,7 +13,7 @@ import numpy as np
 from .. import kernels
 from ..angles import to_deg, unit_factor
 from ..errors import InputError
-from ._bytes import (_POW10, _compact_lines, _digits_value, _rate_times, _rows_match, _strip, _wrap360,
+from ._bytes import (_POW10, _compact_lines, _lead_digits_value, _rate_times, _rows_match, _strip, _wrap360,
                      parse_iso)
 from . import _pool
 from ._log import HeadingLog
@@ -530,7 +530,7 @@ def _decode_rows(M, tpl, columns, out, r0, scratch: dict) -> bool:
         for f, c in enumerate(columns):
             cols, nf, neg = lay[c]
             v = out[f, r0 + b0:r0 + b0 + Mb.shape[0]]
-            np.divide(_digits_value(Mb, cols), _POW10[nf], out=v)  # int64 -> float64, then /
+            np.divide(_lead_digits_value(Mb, cols), _POW10[nf], out=v)  # int64 -> float64, then /
             if neg:
                 np.negative(v, out=v)
     return True
