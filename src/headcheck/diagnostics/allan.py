@@ -107,8 +107,9 @@ def _oadev_freq(y, rate, mean=None):
     # tau_generator(phase, rate, "octave"): m = 1, 2, 4, ... < N
     maxn = np.floor(np.log2(N))
     ms = np.round((1.0 / rate) * np.logspace(0, int(maxn), int(maxn + 1), base=2.0) * rate)
-    ms = ms[(ms < N) & (ms > 0)]  # increasing: np.unique is dropping the repeats (without its
-    ms = ms[np.r_[True, ms[1:] != ms[:-1]]].astype(np.int64)  # masked-array check: no numpy.ma)
+    ms = ms[(ms < N) & (ms > 0)]
+    # np.unique of this increasing array: its repeats dropped (np.unique would import numpy.ma)
+    ms = ms[np.r_[True, ms[1:] != ms[:-1]]].astype(np.int64)
     taus = ms / float(rate)
     nvs = N - 2 * ms
     ssq = np.zeros(ms.size)
