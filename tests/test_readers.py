@@ -607,23 +607,24 @@ def test_fixed_csv_file_pieces_equal_polars(tmp_path, monkeypatch, piece, jit, b
 
 
 def test_a_long_logs_reader_hands_its_freed_buffers_back(tmp_path, monkeypatch):
-    """A log of at least TRIM_SAMPLES samples (here lowered to 100) makes its reader call
-    kernels.release_free_memory once, for one file and for several read together; a shorter
-    one does not."""
+    """A log of at least kernels.TRIM_MIN_SAMPLES samples (here lowered to 100) makes its reader
+    trim the C heap once, for one file and for several columns of one table read together; a
+    shorter one does not."""
     import headcheck.readers as R
 
     calls = []
-    monkeypatch.setattr(R.kernels, "release_free_memory", lambda: calls.append(1))
-    monkeypatch.setattr(R, "TRIM_SAMPLES", 100)
+    monkeypatch.setitem(R.kernels._STATE, "trim", lambda pad: calls.append(pad))  # malloc_trim's stand-in
+    monkeypatch.setattr(R.kernels, "TRIM_MIN_SAMPLES", 100)
     short, long_ = tmp_path / "s.csv", tmp_path / "l.csv"
     short.write_text("time,heading\n" + "".join(f"{i}.0,{i % 360}.5\n" for i in range(50)))
     long_.write_text("time,heading\n" + "".join(f"{i}.0,{i % 360}.5\n" for i in range(500)))
     read_heading(short)
     assert calls == []
     read_heading(long_)
-    assert calls == [1]
+    assert calls == [0]
     R.read_many([(long_, {"heading_column": "heading"}), (long_, {"heading_column": 1})])
-    assert calls == [1, 1]  # one table read once for both columns, trimmed once
+    assert calls == [0, 0]  # one table read once for both columns, trimmed once
+    assert R.kernels.release_free_memory(99) is False and calls == [0, 0]
 
 
 @settings(max_examples=60, deadline=None)

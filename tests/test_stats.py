@@ -160,3 +160,28 @@ def test_median_step_is_numpys_median_of_the_steps(seed, kind, shift):
     want = float(np.median(np.diff(t - shift)))
     got = median_step(t, shift)
     assert got == want or (np.isnan(got) and np.isnan(want))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(2, 30_000), st.sampled_from(["regular", "two steps", "jitter", "a gap", "a nan"]),
+       st.integers(0, 2**32 - 1))
+def test_median_step_and_range_is_numpys_median_min_and_max_of_the_steps(n, kind, seed):
+    """One pass for the median step and the step range: np.median, np.min and np.max of
+    np.diff(t), on regular stamps (the counting path) and irregular ones (the fallback)."""
+    from headcheck.stats.steps import median_step_and_range
+
+    rng = np.random.default_rng(seed)
+    d = np.full(n - 1, 0.02)
+    if kind == "two steps":
+        d = rng.choice([0.01, 0.02], n - 1)
+    elif kind == "jitter":
+        d = 0.02 + rng.normal(0, 1e-4, n - 1)
+    elif kind == "a gap":
+        d[rng.integers(0, n - 1)] = 5.0
+    t = 1.7e9 + np.r_[0.0, np.cumsum(d)]
+    if kind == "a nan":
+        t[rng.integers(0, n)] = np.nan
+    med, lo, hi = median_step_and_range(t)
+    steps = np.diff(t)
+    for got, want in ((med, np.median(steps)), (lo, np.min(steps)), (hi, np.max(steps))):
+        assert got == want or (np.isnan(got) and np.isnan(want))

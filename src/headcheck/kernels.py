@@ -26,7 +26,7 @@ import os
 from ._threads import cores, run_ranges
 
 __all__ = ["MIN_SIZE", "COLD_MIN_SIZE", "COLD_COMPILE_S", "mode", "get", "cached", "will_compile",
-           "set_notifier", "compile_all", "split_rows", "release_free_memory"]
+           "set_notifier", "compile_all", "split_rows", "release_free_memory", "TRIM_MIN_SAMPLES"]
 
 _STATE: dict = {}
 
@@ -199,13 +199,23 @@ def split_rows(kernel, n, *args, min_rows=1 << 16):
     return all(bool(r) for r in run_ranges(lambda a, b: kernel(*args[:2], a, b, *args[2:]), n, parts))
 
 
-def release_free_memory() -> None:
-    """Hand the C heap's free pages back to the OS (glibc ``malloc_trim``; elsewhere a no-op).
+#: A step (a read, a pairing) over at least this many samples leaves tens of MB of freed buffers
+#: in the C heap's arenas (the worker threads' among them): :func:`release_free_memory` hands them
+#: back then (~1-2 ms; the 12 h NMEA pair's peak RSS 317-360 -> 264-321 MB); below, not worth a call.
+TRIM_MIN_SAMPLES = 1_000_000
+
+
+def release_free_memory(n_samples: int | None = None) -> bool:
+    """Hand the C heap's free pages back to the OS (glibc ``malloc_trim``; elsewhere a no-op),
+    after a step over ``n_samples`` samples (None: whatever the size); True if it did.
 
     The readers and the pairing free many arrays of a few MB (below glibc's mmap threshold),
     which glibc keeps in its arenas (up to 64 MB per arena, more with worker threads): the
     process would carry that into the next step's peak. Nothing is moved or changed; the
-    same call is what dask's workers make for the same reason."""
+    same call is what dask's workers make for the same reason. Below :data:`TRIM_MIN_SAMPLES`
+    nothing is done."""
+    if n_samples is not None and n_samples < TRIM_MIN_SAMPLES:
+        return False
     fn = _STATE.get("trim", False)
     if fn is False:
         fn = None
@@ -217,5 +227,7 @@ def release_free_memory() -> None:
             except (OSError, AttributeError):
                 fn = None
         _STATE["trim"] = fn
-    if fn is not None:
-        fn(0)
+    if fn is None:
+        return False
+    fn(0)
+    return True

@@ -242,8 +242,7 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
     finally:
         if pending is not None:
             pending.shutdown(wait=True)
-        if tested.t.size + reference.t.size >= kernels.MIN_SIZE:
-            kernels.release_free_memory()  # what the pairing and the offset thread freed
+        kernels.release_free_memory(tested.t.size + reference.t.size)  # what the pairing and the offset thread freed
 
 
 offset_mod = offset  # the module (align()'s ``offset`` argument shadows the name inside it)

@@ -18,7 +18,7 @@ from ..errors import HeadcheckError
 from ..jsonout import clean as _clean
 from ..stats import Moments
 from ..stats.autocorr import COARSE_BLOCKS, autocovariance, exact_lags
-from ..stats.steps import median_step
+from ..stats.steps import median_step_and_range
 
 #: Level of the detection (periodic components), stationarity, law and homogeneity tests (the
 #: default of every check and of diagnose; the streaming Schuler projection is detected at it too).
@@ -207,21 +207,15 @@ def fit_sines_both(x, t, periods):
 def _dt(t, segs) -> tuple[float, float]:
     """(median positive step of t within the segments, largest - smallest step there).
 
-    One continuous segment whose steps are all positive (the usual run): the smallest and
-    largest step in cache-sized blocks, then stats.steps.median_step, THE median step (exactly
+    One continuous segment whose steps are all positive (the usual run): THE median step and
+    the step range from one pass over the steps (stats.steps.median_step_and_range: exactly
     np.median of the steps, without their sorted copy). Else from one diff array (sorted in
     place)."""
-    if len(segs) == 1:
+    if len(segs) == 1 and segs[0][1] - segs[0][0] >= 2:
         a, b = segs[0]
-        los, his = [], []
-        buf = np.empty(min(CHUNK, b - a - 1))
-        for c0, c1 in chunks([(a, b - 1)]):
-            st = np.subtract(t[c0 + 1 : c1 + 1], t[c0:c1], out=buf[: c1 - c0])
-            los.append(st.min())
-            his.append(st.max())
-        lo, hi = float(np.min(los)), float(np.max(his))  # (np.min keeps a NaN step: lo > 0 is False)
-        if lo > 0 and math.isfinite(hi):
-            return median_step(t[a:b]), hi - lo
+        med, lo, hi = median_step_and_range(t[a:b])
+        if lo > 0 and math.isfinite(hi):  # (False for a NaN step too)
+            return med, hi - lo
     d = np.concatenate([np.diff(t[a:b]) for a, b in segs]) if len(segs) > 1 else \
         np.diff(t[segs[0][0] : segs[0][1]])
     spread = float(d.max() - d.min())

@@ -66,12 +66,6 @@ __all__ = [
 ]
 
 
-#: A log at least this long leaves tens of MB of freed parse buffers in the C heap's arenas (the
-#: pool threads' ones among them): its reader hands them back to the OS (kernels.release_free_memory,
-#: ~1-2 ms), so that they do not add to the next step's peak (12 h NMEA pair: 15-70 MB).
-TRIM_SAMPLES = 1_000_000
-
-
 def _cache_key(path, kw: dict):
     try:
         st = os.stat(path)
@@ -154,8 +148,7 @@ def _read_columns(path, columns, kw) -> list:
         return [read_heading(path, **kw, heading_column=c) for c in columns]
     opts = _reader_options(path, fmt, read_table_headings, {k: v for k, v in kw.items() if k != "format"})
     logs = read_table_headings(path, columns, format=fmt, **opts)
-    if sum(log.t.size for log in logs) >= TRIM_SAMPLES:
-        kernels.release_free_memory()  # the parse's freed buffers, before the next step's peak
+    kernels.release_free_memory(sum(log.t.size for log in logs))  # the parse's freed buffers, before the next step
     return logs
 
 
@@ -243,6 +236,5 @@ def read_heading(path, *, format="auto", time_column=None, date_column=None, hea
         log = read_table_heading(path, format=fmt, **_reader_options(path, fmt, read_table_heading, given))
     if src is not None and (src.compression or src.encoding) and log.compression is None and log.encoding is None:
         log = dataclasses.replace(log, **src.describe())
-    if log.t.size >= TRIM_SAMPLES:
-        kernels.release_free_memory()  # the parse's freed buffers, before the next step's peak
+    kernels.release_free_memory(log.t.size)  # the parse's freed buffers, before the next step's peak
     return log

@@ -25,7 +25,7 @@ import numpy as np
 from .._threads import cores, run_ranges
 from ..errors import InputError
 
-__all__ = ["Source", "open_source", "detect_format", "check_regular", "read_regular"]
+__all__ = ["Source", "open_source", "detect_format", "check_regular", "read_regular", "pread_into"]
 
 #: Bytes examined to detect compression, encoding, binary data and the format.
 HEAD_BYTES = 1 << 16
@@ -209,6 +209,18 @@ class _Guarded:
         self.close()
 
 
+def pread_into(fd: int, mv: memoryview, pos: int) -> int:
+    """Read the file from byte ``pos`` into ``mv`` until it is full or the file ends, with
+    ``pread`` (no shared file offset: threads may read one descriptor at once); the bytes read."""
+    got, want = 0, len(mv)
+    while got < want:
+        k = os.preadv(fd, [mv[got:]], pos + got)
+        if k <= 0:
+            break
+        got += k
+    return got
+
+
 def read_regular(path: str, threads: int | None = None) -> np.ndarray:
     """The bytes of a regular file as a uint8 array, read with ``pread`` on up to ``threads``
     threads (None: min(2, headcheck._threads.cores())), no memory map. A file that shrinks
@@ -221,17 +233,8 @@ def read_regular(path: str, threads: int | None = None) -> np.ndarray:
         out = np.empty(n, dtype=np.uint8)
         mv = memoryview(out)
 
-        def part(lo, hi):
-            pos = lo
-            while pos < hi:
-                k = os.preadv(fd, [mv[pos:hi]], pos)
-                if k <= 0:
-                    break
-                pos += k
-            return pos - lo
-
         parts = threads if n >= 1 << 22 else 1
-        got = sum(run_ranges(part, n, parts))
+        got = sum(run_ranges(lambda lo, hi: pread_into(fd, mv[lo:hi], lo), n, parts))
     except OSError as exc:
         raise InputError(path, f"read error: {exc.strerror or exc}") from None
     finally:

@@ -17,7 +17,7 @@ from ._bytes import (_POW10, _compact_lines, _lead_digits_value, _rate_times, _r
                      parse_iso)
 from . import _pool
 from ._log import HeadingLog
-from ._source import HEAD_BYTES, Source, _open_fd, open_source
+from ._source import HEAD_BYTES, Source, _open_fd, open_source, pread_into
 from ._tally import Code, LineRange, Reason, Tally, _clean_counts, _repair_order
 from .parquet import read_parquet_frame
 
@@ -573,15 +573,12 @@ def fixed_csv_file(src: Source, off: int, sep: str, names, columns):
                 mine = own[threading.get_ident()] = (
                     np.empty(R * P, dtype=np.uint8), np.empty((len(columns), R)) if K is not None else {})
             buf, scratch = mine
-            mv = memoryview(buf)
             rows = min(R, n - r0)
-            want, got = rows * P, 0
-            while got < want:
-                g = os.preadv(fd, [mv[got:want]], off + r0 * P + got)
-                if g <= 0:
-                    raise InputError(src.path, f"file changed while being read ({src.size} bytes when "
-                                     f"opened, {off + r0 * P + got} read)")
-                got += g
+            want = rows * P
+            got = pread_into(fd, memoryview(buf)[:want], off + r0 * P)
+            if got < want:
+                raise InputError(src.path, f"file changed while being read ({src.size} bytes when "
+                                 f"opened, {off + r0 * P + got} read)")
             if K is None:
                 ok = _decode_rows(buf[:want].reshape(rows, P), tpl, columns, out, r0, scratch)
             else:

@@ -13,7 +13,7 @@ import numpy as np
 
 from .. import kernels
 
-__all__ = ["median_step", "stamp_steps", "BLOCK"]
+__all__ = ["median_step", "median_step_and_range", "stamp_steps", "BLOCK"]
 
 #: Steps handled per block by the counting check and :func:`stamp_steps`' callers (in cache).
 BLOCK = 1 << 18
@@ -50,6 +50,32 @@ def median_step(t, shift: float = 0.0) -> float:
     return float(np.median(np.diff(t), overwrite_input=True))
 
 
+def median_step_and_range(t) -> tuple[float, float, float]:
+    """(median_step(t), smallest step, largest step) of stamps t (>= 2), the median as
+    :func:`median_step` finds it; on regular stamps from the same pass over the steps as the
+    counting check. The extremes are NaN-propagating (np.min / np.max).
+
+    Examples
+    --------
+    >>> median_step_and_range(np.array([0.0, 0.5, 1.0, 2.0, 2.5]))
+    (0.5, 0.5, 1.0)
+    """
+    t = np.asarray(t, dtype=float)
+    if t.size < 2:
+        raise ValueError("median_step_and_range needs at least two stamps")
+    K = kernels.get(t.size)
+    if K is None and t.ndim == 1 and t.size > COUNT_MEDIAN_MIN:
+        ext: list = []
+        v = _median_step_by_count(t, 0.0, ext)
+        if v is not None:
+            return v, float(np.min([e[0] for e in ext])), float(np.max([e[1] for e in ext]))
+    d = np.diff(t)
+    lo, hi = float(d.min()), float(d.max())
+    if K is not None:  # the kernel's selection
+        return median_step(t), lo, hi
+    return float(np.median(d, overwrite_input=True)), lo, hi  # (median_step's last resort)
+
+
 def stamp_steps(t, a, b, shift, out=None):
     """(t[a+1:b+1] - shift) - (t[a:b] - shift), i.e. np.diff(t - shift)[a:b]."""
     if shift == 0.0:
@@ -57,13 +83,14 @@ def stamp_steps(t, a, b, shift, out=None):
     return np.subtract(t[a + 1:b + 1] - shift, t[a:b] - shift, out=out)
 
 
-def _median_step_by_count(t, shift=0.0):
+def _median_step_by_count(t, shift=0.0, extremes=None):
     """``np.median(np.diff(t))`` when a candidate proves to be it, else None.
 
     The candidate is the middle step of a strided sample of the steps; it is the median if, by
     exact counts over all steps (in blocks), both middle ranks hold it (then numpy's mean of the
     two middle values is the candidate itself). Regular stamps take a few distinct steps, so
-    the candidate nearly always holds; irregular ones fall back to numpy's partition."""
+    the candidate nearly always holds; irregular ones fall back to numpy's partition. A list
+    ``extremes`` receives each block's (smallest, largest) step, when all blocks are counted."""
     n1 = t.size - 1
     stride = max(1, n1 // 2048)
     i = np.arange(0, n1, stride)
@@ -78,6 +105,8 @@ def _median_step_by_count(t, shift=0.0):
         b = min(a + BLOCK, n1)
         dd, mm = d[:b - a], m[:b - a]
         stamp_steps(t, a, b, shift, out=dd)
+        if extremes is not None:
+            extremes.append((dd.min(), dd.max()))
         lt += int(np.count_nonzero(np.less(dd, m0, out=mm)))
         le += int(np.count_nonzero(np.less_equal(dd, m0, out=mm)))
         gt += int(np.count_nonzero(np.greater(dd, m0, out=mm)))
