@@ -115,7 +115,8 @@ def test_headcheck_reaches_scipy_special_only_through_the_one_namespace():
 
 def test_the_command_lines_analysis_does_not_import_scipy_special(tmp_path):
     """analyze reaches its tails and quantiles through the compiled functions only (~0.1 s less),
-    and never numpy.ma (~0.01 s: np.median and np.unique load it for a masked-array check)."""
+    and never numpy.ma (~0.01 s: np.median and np.unique load it for a masked-array check) nor
+    tomllib (~0.01 s: only a campaign file needs it)."""
     import numpy as np
 
     rng = np.random.default_rng(5)
@@ -134,5 +135,5 @@ def test_the_command_lines_analysis_does_not_import_scipy_special(tmp_path):
         f"{str(tmp_path / 'r.csv')!r}, '--sigma-ref', '0.01', '--eps-ref', '0.01', '--sigma-max', '0.06', '--json'])\n"
         "res = json.loads(buf.getvalue())\n"
         "print(rc, 'scipy.special' in sys.modules, 'scipy.special._ufuncs' in sys.modules, 'numpy.ma' in sys.modules,"
-        " res['runs'][0]['allan'] is not None)")  # (the Allan deviation ran: np.unique's place)
-    assert out.split() == ["0", "False", "True", "False", "True"]
+        " res['runs'][0]['allan'] is not None, 'tomllib' in sys.modules)")  # (Allan ran: np.unique's place)
+    assert out.split() == ["0", "False", "True", "False", "True", "False"]

@@ -49,7 +49,6 @@ line's) before any file is read.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -275,6 +274,8 @@ def _read_toml(path: Path) -> dict:
         raise InputError(path, "not a UTF-8 text file") from None
     except OSError as e:
         raise InputError(path, f"cannot read the campaign file: {e.strerror or e}") from None
+    import tomllib  # (~9 ms of imports: only for a campaign file)
+
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

@@ -29,10 +29,12 @@ def _wrap360(h, inplace=False):
 
 
 def _pop_concat(parts: list, dtype):
-    """Concatenate and empty a list of arrays (frees the parts as soon as possible)."""
+    """Concatenate and empty a list of arrays (frees the parts as soon as possible). A single
+    part is returned as it is unless it is a view (of a :class:`._slab.Slab`): then a copy, so
+    that the result never keeps a larger buffer alive."""
     if not parts:
         return np.zeros(0, dtype=dtype)
-    out = parts[0] if len(parts) == 1 else np.concatenate(parts)
+    out = parts[0] if len(parts) == 1 and parts[0].base is None else np.concatenate(parts)
     parts.clear()
     return out
 

@@ -33,6 +33,7 @@ from ..errors import InputError
 from ._bytes import (CHUNK_BYTES, _HEX, _col, _compact_lines, _iter_file_chunks, _next_newline, _pop_concat, _rate_times,
                      _strip, _to_seconds, _wrap360, parse_decimal)
 from ._log import HeadingLog
+from ._slab import Slab
 from ._tally import Code, Reason, Tally, invalid_mode, _clean_counts, _ln_concat, _repair_order
 from .navigation import NavParts, build_navigation, nav_type, parse_navigation, sentence_clock
 from .nmea_fixed import HEADING_TYPES, KeyAcc, key_kind, nmea_fast, shift_lines
@@ -75,6 +76,7 @@ class NmeaScan:
     n_stamped: int = 0  # sentence lines with / without a stamp of their own
     n_unstamped: int = 0
     unst_skipped: dict = field(default_factory=dict)  # key -> skipped lines without own stamp
+    slab: Slab | None = None  # where the fixed-layout pass puts the samples of a file read whole
 
     def __post_init__(self):
         if self.navigation and self.nav is None:
@@ -242,7 +244,7 @@ def _scan_file(path, chunk_bytes, allow_missing_checksum, accs, bad, skipped, pr
             piece = buf[a:b]
             if nw > 1 and _independent(ctx):
                 proto = NmeaScan(path=ctx.path, time_format=ctx.time_format, year=ctx.year, form=ctx.form,
-                                 labels=ctx.labels)
+                                 labels=ctx.labels, slab=ctx.slab)
                 pending.append((piece, _pool.submit(_fork_piece, piece, allow_missing_checksum, only_key, proto)))
                 while len(pending) > _AHEAD_PER_WORKER * nw:
                     settle()
@@ -792,7 +794,7 @@ def _read_nmea_body(path, *, sentence, talker, allow_missing_checksum, start_tim
     bad = Tally()
     skipped: dict[str, int] = {}
     pre_ln: list = []
-    ctx = NmeaScan(path=path, time_format=time_format, year=year, navigation=bool(navigation))
+    ctx = NmeaScan(path=path, time_format=time_format, year=year, navigation=bool(navigation), slab=Slab())
     lines = _scan_file(path, chunk_bytes, allow_missing_checksum, accs, bad, skipped, pre_ln, ctx)
     if lines == 0:
         raise InputError(path, "empty file")

@@ -266,16 +266,18 @@ _HEX_PAIR = np.frombuffer(b"".join(b"%02X" % v for v in range(256)), dtype="<u2"
 _MATCH_BLOCK_BYTES = 128 << 10
 
 
-def _fast_rows(M, tp: _Template):
-    """(ok, t, h) for the rows of M under template tp; ok rows are valid samples.
+def _fast_rows(M, tp: _Template, slab=None):
+    """(ok, t, h) for the rows of M under template tp; ok rows are valid samples; t and h are
+    views of ``slab`` (a :class:`._slab.Slab`) when one is given.
 
     One numpy call per column over the whole group: decoding in cache-sized blocks was
     slower (read_many of the 12 h pair, 2 cores: 0.51 s with 256 KiB blocks against 0.27 s), as
     each of the ~40 calls of a block hands the GIL over between the pool's threads."""
     n, P = M.shape
     ok = _rows_match(M, tp.tmpl, tp.lim, block_bytes=_MATCH_BLOCK_BYTES)
-    t = np.empty(n)
-    h = np.empty(n)
+    empty = np.empty if slab is None else slab.empty
+    t = empty(n)
+    h = empty(n)
     x = np.full(n, tp.cs_const, dtype=np.uint8)
     for c in tp.body_var_cols:
         x ^= M[:, c]
@@ -317,7 +319,7 @@ def _fast_group(M, L, period, allow_missing_checksum, only_key, ctx=None):
             break
     if tp is None:
         return None
-    ok, t, h = _fast_rows(M, tp)
+    ok, t, h = _fast_rows(M, tp, ctx.slab if ctx is not None else None)
     return tp, ok, t, h
 
 
