@@ -441,6 +441,28 @@ def test_alignment_is_a_summary_object_with_the_same_json(tmp_path, skq):
     assert "<table" in html and "g" in html and len(html) < 8000  # a compact table, not a key dump
 
 
+@pytest.mark.parametrize("units", ["deg", "arcmin"])
+def test_the_pairs_moments_are_computed_once_in_degrees(skq, monkeypatch, units):
+    """The alignment summary, the run's estimate and the diagnostics share one Moments of the
+    series in degrees (in another unit the estimate makes its own, of the scaled series)."""
+    from headcheck.stats import moments as M
+
+    G1, G2, _ = _skq_files(skq)
+    cfg = _cliargs.config_from_args([{"name": "g", "tested": str(G1), "reference": str(G2)}],
+                                    reference=campaign.Reference.from_eps_ref(0.3, 0.1), sigma_max=1.0,
+                                    units=units)
+    sizes = []
+    real = M.Moments.from_array.__func__
+
+    def counting(cls, x):
+        sizes.append(np.size(x))
+        return real(cls, x)
+
+    monkeypatch.setattr(M.Moments, "from_array", classmethod(counting))
+    r = campaign.analyze_campaign(cfg).runs[0]
+    assert sizes.count(r.moments.n) == (1 if units == "deg" else 2)
+
+
 def test_a_difference_file_without_a_unit_is_read_in_the_stated_unit(tmp_path, capsys):
     rng = np.random.default_rng(5)
     x = rng.normal(0.0, 1.0, 3000)  # arcmin

@@ -402,6 +402,26 @@ def test_diagnose_end_to_end():
     assert "NaN" not in js
 
 
+def test_diagnose_takes_the_callers_moments_of_a_whole_run_only():
+    from headcheck.stats import Moments
+
+    rng = np.random.default_rng(74)
+    n = 30_000
+    t = np.arange(n) / 10.0
+    x = ar1(rng, 0.9, n)
+    plain = dg.diagnose(x, t, sigma_ref=0.5)
+    given = dg.diagnose(x, t, sigma_ref=0.5, moments=Moments.from_array(x))
+    assert given.to_dict() == plain.to_dict()  # the same numbers, a pass less
+    m = Moments.from_array(x)
+    other = Moments(m.n, m.mean, 4.0 * m.m2, 8.0 * m.m3, 16.0 * m.m4)  # of 2 x: it is what is used
+    assert dg.diagnose(x, t, sigma_ref=0.5, moments=other).var == pytest.approx(4.0 * plain.var, rel=1e-12)
+    short = Moments.from_array(x[:-1])  # another n: ignored
+    assert dg.diagnose(x, t, sigma_ref=0.5, moments=short).to_dict() == plain.to_dict()
+    segs = [(0, n // 2), (n // 2 + 10, n)]  # not one segment covering x: ignored
+    assert (dg.diagnose(x, t, sigma_ref=0.5, segments=segs, moments=other).to_dict()
+            == dg.diagnose(x, t, sigma_ref=0.5, segments=segs).to_dict())
+
+
 def test_diagnose_clean_white_is_quiet():
     rng = np.random.default_rng(72)
     n = 40_000

@@ -903,6 +903,7 @@ class _Pairs:
     navigation: tuple = ()  # the NavigationSeries the logs carry (the reference's first)
     heading: np.ndarray | None = None  # the reference heading at the pairs (deg)
     stream_diagnostics: object | None = None  # stream.StreamDiagnostics of a streaming run (deg)
+    x_moments: Moments | None = None  # the Moments of x_deg, when the pairing made them
 
 
 def _source(log) -> dict:
@@ -957,7 +958,8 @@ def _read_pair(spec: RunSpec, cfg: CampaignConfig, progress, cache=None) -> _Pai
     nav = tuple(lg.navigation for lg in (rl, tl) if lg.navigation is not None)  # the reference's first
     return _Pairs(al.t, al.x, [tuple(s) for s in al.segments], summary, summary.rejected,
                   {"tested": dict(tl.skipped), "reference": dict(rl.skipped)},
-                  {"tested": _source(tl), "reference": _source(rl)}, navigation=nav, heading=al.heading)
+                  {"tested": _source(tl), "reference": _source(rl)}, navigation=nav, heading=al.heading,
+                  x_moments=al.moments())
 
 
 #: The reservation a streaming run's verdict carries (the diagnostics that need the series in memory).
@@ -1068,11 +1070,11 @@ def _estimate_extras(diag, al: AlignmentSummary | None, correlation_aware: bool,
     return kw
 
 
-def _diagnose(x, t, segments, cfg, m):
+def _diagnose(x, t, segments, cfg, m, mom):
     from . import diagnostics
 
     return diagnostics.diagnose(x, t, sigma_ref=cfg.reference.sigma_ref, reference_law=m.reference_law,
-                                segments=segments)
+                                segments=segments, moments=mom)
 
 
 def analyze_run(spec: RunSpec, cfg: CampaignConfig, progress=_noop, cache=None) -> RunResult:
@@ -1090,14 +1092,15 @@ def analyze_run(spec: RunSpec, cfg: CampaignConfig, progress=_noop, cache=None) 
         x = None
     else:
         x = from_deg(pairs.x_deg, cfg.units)
-        mom = Moments.from_array(x)
+        # (in degrees x is x_deg itself: the pairing's Moments of it, a pass less)
+        mom = pairs.x_moments if pairs.x_moments is not None and x is pairs.x_deg else Moments.from_array(x)
     if mom.n < 10:
         raise InputError(where, f"run {spec.name!r}: only {mom.n} paired samples; at least 10 needed")
     diag = None
     corr = cfg.correlation == "auto"
     if x is not None:
         progress(f"{spec.name}: diagnostics")
-        diag = _diagnose(x, pairs.t, pairs.segments, cfg, m)
+        diag = _diagnose(x, pairs.t, pairs.segments, cfg, m, mom)
     use = corr and diag is not None
     mean_sd = float(diag.mean_sd) if use and diag.mean_sd is not None else None  # correlation-aware
     var_dx = diag.var_dx if use else None

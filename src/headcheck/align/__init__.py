@@ -61,6 +61,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -117,6 +118,11 @@ class Alignment:
         return int(self.x.size)
 
     def moments(self) -> Moments:
+        """The Moments of x (computed once: the summary and the analysis share them)."""
+        return self._moments
+
+    @cached_property
+    def _moments(self) -> Moments:
         return Moments.from_array(self.x)
 
     def to_dict(self) -> dict:

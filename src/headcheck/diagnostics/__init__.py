@@ -247,7 +247,7 @@ def _reservations_for(vu, st, law, n_sch, skipped) -> list[str]:
 
 
 def diagnose(x, t, *, sigma_ref=None, reference_law="normal", segments=None,
-             alpha=DETECTION_ALPHA) -> RunDiagnostics:
+             alpha=DETECTION_ALPHA, moments=None) -> RunDiagnostics:
     """Check one run against the paper's assumptions (independence, stationarity, law).
 
     Parameters
@@ -258,6 +258,8 @@ def diagnose(x, t, *, sigma_ref=None, reference_law="normal", segments=None,
     reference_law : "normal" or "uniform".
     segments : optional [start, stop) index ranges of continuous pieces (gaps between them).
     alpha : level of the detection and stationarity tests.
+    moments : ``stats.Moments.from_array(x)`` when the caller has it already: the pooled moments
+        of a run whose one segment covers x (else it is not used), without a pass over x.
 
     Returns
     -------
@@ -271,7 +273,7 @@ def diagnose(x, t, *, sigma_ref=None, reference_law="normal", segments=None,
         raise HeadcheckError(f"unknown reference law {reference_law!r}; use normal or uniform")
     # One prepared run shared by all steps: the sinusoid fits, the residuals and their
     # autocovariances are computed once (each public step called alone gives the same numbers).
-    run = Run(x, segments, t, need_t=True)
+    run = Run(x, segments, t, need_t=True, moments=moments)
     skipped: dict[str, str] = {}
     ts = run.ts
     dt = _guarded("time", skipped, lambda: run.dt, lambda: 1.0)

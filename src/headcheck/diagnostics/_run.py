@@ -246,7 +246,7 @@ class Run:
     each cached item is made once (:meth:`cached`).
     """
 
-    def __init__(self, x, segments=None, t=None, need_t=False):
+    def __init__(self, x, segments=None, t=None, need_t=False, moments=None):
         self.x = x = as_x(x)
         self.n = n = x.size
         self._t_in = t
@@ -264,6 +264,8 @@ class Run:
         self.xs = x[self.idx] if self.idx is not None else x
         self.nn = self.xs.size
         self.maxlag = max_lag(self.nn)
+        if moments is not None and whole and isinstance(moments, Moments) and moments.n == n:
+            self._c["mom_x"] = moments  # (the caller's Moments.from_array(x): the same numbers)
 
     @classmethod
     def of(cls, x, segments=None, t=None, need_t=False) -> "Run":
