@@ -85,6 +85,24 @@ def test_pieces_parsed_apart_equal_one_piece_on_a_clean_file(tmp_path, monkeypat
     assert log.lines == 3000 and log.t.size == 3000 and log.rejected == {} and log.skipped == {}
 
 
+def test_stamps_and_headings_concatenated_on_two_threads_equal_one_thread(tmp_path, monkeypatch, forks):
+    p = tmp_path / "clean.nmea"
+    p.write_text("\n".join(clean_rows(3000)) + "\n")
+    ref = one_piece(p, monkeypatch)
+    calls = []
+    real = R.nmea.run
+
+    def run(fns):
+        calls.append(len(fns))
+        return real(fns)
+
+    monkeypatch.setattr(R.nmea, "_CONCAT_APART", 1000)  # (12 h logs: 2^18 samples)
+    monkeypatch.setattr(R.nmea, "run", run)
+    log = read_heading(p)
+    assert calls == [2]
+    assert_same_log(log, ref)
+
+
 @pytest.mark.parametrize("where", [-1, 0, 1])  # last line of a piece, first line, the one after
 @pytest.mark.parametrize("kind", ["checksum", "range", "duplicate", "backward", "other", "nodollar"])
 def test_bad_lines_at_the_cuts(tmp_path, monkeypatch, forks, where, kind):

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._threads import run
 from ..errors import InputError
 from ._bytes import (CHUNK_BYTES, _HEX, _col, _compact_lines, _iter_file_chunks, _next_newline, _pop_concat, _rate_times,
                      _strip, _to_seconds, _wrap360, parse_decimal)
@@ -43,6 +44,9 @@ __all__ = ["read_nmea", "nmea_chunk", "choose_key", "NmeaScan", "skipped_by_reas
 
 #: A chunk is parsed in pieces of about this many bytes (per-piece temporaries stay in cache).
 _PIECE_BYTES = 4 << 20
+#: Samples from which the stamps and the headings are concatenated on two threads (12 h at
+#: 100 Hz: 17 -> 9 ms at the end of the read, when the pool is idle).
+_CONCAT_APART = 1 << 18
 #: Skip reason of block-record lines (no stamp of their own) not of the chosen sentence.
 CONTINUATION = "continuation"
 #: Block records are assumed (``records=None``) when at least this fraction of the sentence
@@ -818,8 +822,10 @@ def _read_nmea_body(path, *, sentence, talker, allow_missing_checksum, start_tim
     if stamped_file:
         acc.all_ln.clear()  # only the rate-based times need the line numbers of the key
     sizes = [p.size for p in acc.t]
-    t = _pop_concat(acc.t, np.float64)
-    h = _pop_concat(acc.h, np.float64)
+    if sum(sizes) >= _CONCAT_APART:  # (the last step of the read: its two copies at once)
+        t, h = run([lambda: _pop_concat(acc.t, np.float64), lambda: _pop_concat(acc.h, np.float64)])
+    else:
+        t, h = _pop_concat(acc.t, np.float64), _pop_concat(acc.h, np.float64)
     rt = _parts_concat(acc.rt, sizes, math.nan)
     acc.rt.clear()
     if acc.kind in ("HDG", "HDM"):
