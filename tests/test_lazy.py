@@ -137,3 +137,25 @@ def test_the_command_lines_analysis_does_not_import_scipy_special(tmp_path):
         "print(rc, 'scipy.special' in sys.modules, 'scipy.special._ufuncs' in sys.modules, 'numpy.ma' in sys.modules,"
         " res['runs'][0]['allan'] is not None, 'tomllib' in sys.modules)")  # (Allan ran: np.unique's place)
     assert out.split() == ["0", "False", "True", "False", "True", "False"]
+
+
+def test_dataclasses_that_write_their_repr_do_not_have_one_generated():
+    """Python 3.11 compiles each method dataclasses generates (~0.15 ms each, ~60 ms for the
+    classes an analysis imports): a class with its own __repr__ passes repr=False, so that no
+    unused one is compiled (its repr is the class's own either way)."""
+    import dataclasses
+    import importlib
+    import pkgutil
+
+    import headcheck
+
+    missing, seen = [], 0
+    for m in pkgutil.walk_packages(headcheck.__path__, "headcheck."):
+        mod = importlib.import_module(m.name)
+        for obj in vars(mod).values():
+            if isinstance(obj, type) and dataclasses.is_dataclass(obj) and obj.__module__ == m.name:
+                seen += 1
+                own = getattr(obj.__dict__.get("__repr__"), "__code__", None)
+                if own is not None and own.co_filename == mod.__file__ and obj.__dataclass_params__.repr:
+                    missing.append(f"{m.name}.{obj.__name__}")
+    assert seen > 50 and missing == []

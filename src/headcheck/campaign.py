@@ -454,7 +454,7 @@ _ESTIMATE_EXTRA = ("verdict_text", "reservations", "p_conformance", "sigma_inter
                    "k", "mu", "M", "n_cal", "dof_white", "periodic")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class AlignmentSummary:
     """How a run's pairs were obtained (:class:`headcheck.align.Alignment` without its arrays).
 
@@ -495,7 +495,7 @@ class AlignmentSummary:
         return f"AlignmentSummary(n={self.n}, {self.method}, offset={off}, gaps={len(self.gaps)})"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class RunNavigation:
     """Navigation quantities (latitude, speed, rate of turn, ...) at the run's pair times ``t``.
 
@@ -559,7 +559,7 @@ class RunNavigation:
         return f"RunNavigation({', '.join(self.values) or 'empty'}, n={self.t.size})"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class RunResult:
     """One run (one tested channel against the reference): where its numbers came from, the
     estimate, the diagnostics, the series."""
@@ -648,7 +648,7 @@ class RunResult:
         return to_html_table(self.summary_row())
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class HatRun:
     """The N-cornered hat of one multi-channel run (variances in units^2, sigmas in units).
 
@@ -697,7 +697,7 @@ class SigmaAnswer:
                        "source": self.source, "reason": self.reason, "alternatives": self.alternatives})
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class ChannelResult:
     """One tested channel across the campaign's runs: bounds (17), verdict, homogeneity, its sigma."""
 
@@ -729,7 +729,7 @@ class ChannelResult:
         return f"ChannelResult({self.name!r}, {len(self.runs)} runs, verdict={self.verdict})"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class CampaignResult:
     """All runs and the campaign's answer per tested channel: worst-case bounds, verdict, homogeneity.
 

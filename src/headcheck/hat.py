@@ -72,7 +72,7 @@ __all__ = [
 # ----------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class HatChannel:
     """One channel's error variance from the hat.
 
@@ -134,7 +134,7 @@ class HatPair:
                 ("a", "b", "v", "v_fit", "residual", "residual_sd", "z")}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class HatResult:
     """Result of :func:`n_cornered_hat`. Variances in deg^2, sigmas in deg."""
 
@@ -921,7 +921,7 @@ def plan_hat(sigmas: Sequence[float], n: float, *, n_eff: float | None = None,
     return HatPlan(ssd, sigmas=sigmas, n=n, n_eff=n if n_eff is None else n_eff, var_sd=vsd)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class ThirdChannelComparison:
     """Result of :func:`compare_third_channel` (sds of the tested channel's sigma estimate).
 
@@ -1004,7 +1004,7 @@ def compare_third_channel(sigma: float, sigma_ref: float, eps_ref: float, sigma_
 # ----------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class ChannelAlignment:
     """N heading logs paired on the stamps of the slowest one (:func:`align_channels`).
 

@@ -93,7 +93,7 @@ def sigma_variance(n: int, var: float, reference: Reference, model: str | ErrorM
     return (_checks.non_negative("var_dx", var_dx) + reference.var_sigma_ref2) / (4.0 * v)  # (12)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Decision:
     """One criterion's answer, with the numbers it was made from and the reason in words."""
 
@@ -172,7 +172,7 @@ _NEW_SCALAR_KEYS = ("M", "dof", "dof_dx", "dof_white", "n_cal", "p_conformance",
                     "interpolated")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Estimate:
     """Everything the method says about one run. Angles in the units of the inputs.
 
@@ -627,7 +627,7 @@ def worst_bounds(bounds_list) -> Interval:
 # ----------------------------------------------------------------------------------------------
 # Tolerance bounds of a campaign (beyond the paper)
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class ToleranceBounds:
     """Bounds holding at least a fraction `content` of each run's tested error, with confidence
     `confidence` simultaneously over the runs (beside the paper's point bounds (17))."""

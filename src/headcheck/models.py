@@ -30,7 +30,7 @@ LAW_KURTOSIS = {"normal": 0.0, "uniform": -1.2}
 LAWS = tuple(LAW_KURTOSIS)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class ErrorModel:
     """A pair of error laws: the tested channel's and the reference's.
 

@@ -114,7 +114,7 @@ def n_max_from_variances(n_var_dx, var_sigma_ref2):
     return out if out.ndim else float(out)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class NForEps:
     """The n giving eps <= target at (k, eps_ref), or why none does."""
 
@@ -162,7 +162,7 @@ def n_for_eps(target: float, k: float, eps_ref: float, model="2") -> NForEps:
     return NForEps(True, n, nx, float(target), float(floor), "ok")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class KForEps:
     """The smallest k = sigma/sigma_ref giving eps <= target at (n, eps_ref), or why none does."""
 
@@ -209,7 +209,7 @@ def k_for_eps(target: float, n: float, eps_ref: float, model="2") -> KForEps:
     return KForEps(True, 1.0 / math.sqrt(u), float(target), limit, "ok")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class PlanSummary:
     """What a planned test (k, eps_ref, n, model) gives. ``to_dict()`` is the CLI's ``plan --json``."""
 
@@ -278,7 +278,7 @@ def eps_ref_for_eps(target: float, k: float, n: float, model="2") -> float | Non
     return k * k * math.sqrt(target * target - e0 * e0)  # (12') solved for eps_ref
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class PlanAnswers:
     """What a planned test gives, and what it would need for a target eps.
 
@@ -387,7 +387,7 @@ class Panel:
                 "series": [s.to_dict() for s in self.series]}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class FigureData:
     """The data of one of the paper's figures; ``figures.py`` plots it."""
 

@@ -18,7 +18,7 @@ from .stats import checks as _checks
 __all__ = ["Reference"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Reference:
     """A reference channel of known accuracy.
 

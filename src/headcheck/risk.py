@@ -323,7 +323,7 @@ def risk_monte_carlo(n: int, k: float, mu: float, M: float = 1.0, model="2", *,
 # ----------------------------------------------------------------------------------------------
 # Result objects
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class RiskValue:
     """One risk evaluated several ways (NaN where not available)."""
 
@@ -341,7 +341,7 @@ class RiskValue:
         return f"RiskValue(paper={self.paper:.4g}, exact={self.exact:.4g}, approx={self.approx:.4g})"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Risk:
     """Risks of the variance criterion at one (n, k, mu, M, model).
 
@@ -434,7 +434,7 @@ def risks(n: int, k: float, mu: float, M: float = 1.0, model="2", *,
 # ----------------------------------------------------------------------------------------------
 # Inverse: sample size for target risks
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class RiskSampleSize:
     """Smallest n meeting the risk targets (None where a target cannot be met at any n)."""
 

@@ -204,7 +204,7 @@ def remaining_dof(l: float, a: float, b: float, drift: float, var_per_dof: float
     return max((pa * (a - l) + (1.0 - pa) * (b - l)) / drift, 0.0)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class SequentialState:
     """One look of the sequential test. Angles in the units of the inputs; ``*_s`` in seconds.
 
@@ -257,7 +257,7 @@ class SequentialState:
 SequentialDecision = SequentialState
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class SequentialDesign:
     """Wald's SPRT for D_x (module docstring). Build it with :func:`design`.
 
@@ -521,7 +521,7 @@ def effective_n_from_gamma(g, n: int, *, z: float = TAU_Z, gate: float = TAU_GAT
     return EffectiveN(n / (it.tau * infl), n / it.tau, float(tx), float(vf), it, ready)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class EffectiveN:
     """The variance's effective sample size from a streaming autocovariance.
 

@@ -119,7 +119,7 @@ def _candidates(k, eps_ref, n, size, rng):
     return s2, d, ok_pert, ok_nom
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Cell:
     """One cell of table 2: our simulation beside the paper's printed values."""
 
@@ -226,7 +226,7 @@ def simulate_cell(k: float, eps_ref: float, n: int, repetitions: int = 20, *, fa
         redraws_perturbed_ref=red_p, redraws_nominal_ref=red_n, paper=_paper_cell(k, eps_ref, n))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Table2:
     """The reproduced table 2. ``to_dict()`` -> ``{"rows": [...], ...}``; ``text()`` renders it."""
 

@@ -203,7 +203,7 @@ def limits_for(standard="iso22090-1-class-a", limits=None) -> tuple[str, tuple[L
 
 # --------------------------------------------------------------------------- latitude
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Latitude:
     """Mean latitude of a run and sec(phi)."""
 
@@ -272,7 +272,7 @@ def steady_mask(t, psi, *, roll_deg=None, bin_s=STEADY_BIN_S, rate_deg_s=STEADY_
 
 # --------------------------------------------------------------------------- settle point
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class SettlePoint:
     """Settle point error (mean of the readings), its sd, the RMS of the readings about it."""
 
@@ -343,7 +343,7 @@ def settle_point(t, x, steady, *, interval_s=SETTLE_INTERVAL_S, n_readings=SETTL
     return SettlePoint(m, sd, rms, tuple(readings), tuple(times), float(interval_s), r.size >= n_readings)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Repeatability:
     """Settle points of several runs: largest deviation from their mean and largest spread."""
 
@@ -372,7 +372,7 @@ def settle_repeatability(settle_values) -> Repeatability:
 
 # --------------------------------------------------------------------------- dynamic and follow-up
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class DynamicError:
     """Amplitude (sqrt 2 x RMS about the settle point) and dominant frequency while manoeuvring."""
 
@@ -449,7 +449,7 @@ class FollowUpBin:
                       "peak": self.peak, "rms": self.rms})
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class FollowUp:
     """Follow-up error binned by rate of turn; ``rate_source`` says where the rate came from."""
 
@@ -519,7 +519,7 @@ def _block_ols(X, y, n_blocks=N_BLOCKS):
     return beta, s2 * np.linalg.inv(Xb.T @ Xb), y - X @ beta, G
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class SpeedError:
     """Coefficient of x on the expected speed error delta and the residual at 20 kn."""
 
@@ -575,7 +575,7 @@ def speed_error_fit(x, lat_deg, speed_kn, course_deg, *, n_blocks=N_BLOCKS) -> S
 
 # --------------------------------------------------------------------------- heading dependence
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class HeadingDependence:
     """x = A + B sin psi + C cos psi + D sin 2psi + E cos 2psi with correlation-aware sds."""
 
@@ -716,7 +716,7 @@ class MetricVerdict:
                       "clause": self.clause, "verdict": self.verdict, "note": self.note})
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class StandardVerdict:
     """Every applicable metric of a standard, and the overall verdict of the standard."""
 
@@ -772,7 +772,7 @@ def _overall(metrics):
 
 # --------------------------------------------------------------------------- one run
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class RunStandards:
     """The standards' heading metrics of one run (JSON keys as the issue names them)."""
 

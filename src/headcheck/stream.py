@@ -89,7 +89,7 @@ OFFSET_BLOCK_S = 1200.0
 # --------------------------------------------------------------------------- result
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class BlockSummary:
     """(n, mean, M2) of consecutive blocks of pairs (``block`` pairs each; adjacent blocks are
     merged, doubling ``block``, so that there are at most 2 x 4096): batch-means n_eff and
@@ -120,7 +120,7 @@ class BlockSummary:
         return f"BlockSummary({self.n_blocks} blocks of {self.block})"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class StreamDiagnostics:
     """The diagnostics that streaming summaries allow (:func:`stream_moments`).
 
@@ -208,7 +208,7 @@ LEFT_OUT = (
 )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class StreamResult:
     """Moments of x over two logs read chunk by chunk, with the accounting of ``align()``.
 

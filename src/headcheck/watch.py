@@ -396,7 +396,7 @@ class LineParser:
 # --------------------------------------------------------------------------- configuration and results
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class WatchConfig:
     """What ``watch`` follows and decides. Angles (sigma_*) in `units`.
 
@@ -460,7 +460,7 @@ class WatchConfig:
         return d
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class WatchUpdate:
     """One update of the watch. Angles in the config's units; times in seconds.
 
@@ -503,7 +503,7 @@ class WatchUpdate:
                 f"sigma={self.sigma:.4g} {self.units}, {self.decision})")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class WatchResult:
     """Everything a watch saw: the last update, why it stopped, the sequential design, the
     paper's estimate on all pairs (``estimate``, in the config's units), the aligner's summary

@@ -87,7 +87,7 @@ __all__ = ["align", "Alignment", "estimate_offset", "OffsetEstimate", "read_corr
 DEFAULT_GAP_PERIODS = GAP_PERIODS
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Alignment:
     """The paired difference series and how it was obtained (see the module docstring)."""
 

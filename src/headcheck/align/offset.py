@@ -72,7 +72,7 @@ _MIN_BLOCK = 8            # cells needed in a block for its estimate
 _MIN_BLOCKS_SD = 3        # block estimates needed for an sd
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class OffsetEstimate:
     """A clock-offset estimate.
 

@@ -256,7 +256,7 @@ def mismatch_correction(omega, ok, dt):
     return np.where(ok, omega * dt, 0.0)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class RateTerms:
     """Rates and compensation of a set of pairs (see :func:`compensate`).
 

@@ -79,7 +79,7 @@ RESERVATIONS = {
 _DEGENERATE = (HeadcheckError, ArithmeticError, ValueError, np.linalg.LinAlgError)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class RunDiagnostics:
     """All checks of one run. See the module docstring and docs/diagnostics.md.
 

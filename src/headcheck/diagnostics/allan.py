@@ -45,7 +45,7 @@ def _noise_type(slope: float) -> str:
     return "drift or slow oscillation"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class AllanResult:
     """Overlapping Allan deviation of x treated as "frequency"-type data.
 

@@ -22,7 +22,7 @@ __all__ = ["Homogeneity", "homogeneity", "BETWEEN_RUNS"]
 BETWEEN_RUNS = "between-run variation dominates"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Homogeneity:
     """Run-to-run homogeneity (the paper's ergodicity check; choice of variant 2 or 3).
 

@@ -40,7 +40,7 @@ NORMALTEST_MIN = 20
 LAW_EXACT_LAGS = LAZY_LAGS[1]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class ErrorLaw:
     """Kurtosis of x and what it implies for the tested channel's law.
 

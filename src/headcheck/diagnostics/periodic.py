@@ -59,7 +59,7 @@ WELCH_EDOF_HANN = 1.056
 BASELINE_HALF_WIDTH = 12
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class PeriodicComponent:
     """A detected oscillation.
 

@@ -55,7 +55,7 @@ MANY_PIECES = 64
 SHARED_GE_TOL = 1e-8
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Stationarity:
     """Stationarity of one run: segment means / variances and a linear trend.
 

@@ -46,7 +46,7 @@ RESIDUAL_COARSE = dict(coarse_beyond=RESIDUAL_EXACT_LAGS, coarse_blocks=COARSE_F
 OBM_WINDOWS = 4
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class VarianceUncertainty:
     """Correlation-aware uncertainty of the sample variance D~_x (4) of one run.
 
@@ -101,7 +101,7 @@ class VarianceUncertainty:
                 f"sd_dx={self.sd_dx:.4g} vs iid {math.sqrt(self.var_dx_iid):.4g}, {self.method})")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class MeanUncertainty:
     """sd of mean x for correlated samples (Geyer's initial monotone sequence).
 

@@ -14,7 +14,7 @@ from ..stats.steps import median_step
 _NAV_SERIES = ("lat_deg", "lon_deg", "speed_kn", "course_deg", "rot_deg_s", "roll_deg", "pitch_deg")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class HeadingLog:
     """A heading channel as read from a file.
 

@@ -22,7 +22,7 @@ UNITS = ("deg", "arcmin", "arcsec", "rad", "mrad")
 _UNIT_COMMENT = re.compile(r"^\s*#\s*units?\s*[:=]\s*([A-Za-z]+)\s*$")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class DifferenceLog:
     """A ready difference series x (degrees, wrapped to (-180, 180]), with or without time.
 

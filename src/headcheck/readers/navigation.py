@@ -49,7 +49,7 @@ def nav_type(key: str) -> str | None:
     return None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class NavigationSeries:
     """Navigation quantities on one time base (float64 seconds, POSIX when the log is dated).
 

@@ -69,7 +69,7 @@ _MDAYS = np.array([0, 31, 29, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31])
 _WIDTH = {"Y": 4, "y": 2, "m": 2, "d": 2, "j": 3, "H": 2, "M": 2, "S": 2}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class StampForm:
     """One stamp form; :meth:`parse` turns byte ranges into POSIX seconds.
 

@@ -93,7 +93,7 @@ COARSE_TOL = 0.05
 COARSE_FINE_BLOCKS = 1 << 18
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class IntegratedTime:
     """An integrated autocorrelation time and the lag window it was summed over.
 

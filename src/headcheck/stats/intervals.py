@@ -64,7 +64,7 @@ def k_factor(P: float = 0.997, law: str = "normal", paper_rounding: bool = True)
     return P * SQRT3
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class Interval:
     """A closed interval [lower, upper] (NaN ends allowed: unknown). JSON: ``[lower, upper]``.
 

@@ -22,7 +22,7 @@ __all__ = ["Moments", "CHUNK"]
 CHUNK = 1 << 16
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Moments:
     """Summary of a sample: count, mean and the sums of central powers M2, M3, M4.
 
