@@ -495,6 +495,22 @@ def test_fixed_csv_equals_polars(tmp_path, monkeypatch, neg):
     assert log.t.flags.writeable and log.heading.flags.writeable
 
 
+@pytest.mark.parametrize("bad", ["361.500", "-181.000"])
+def test_fixed_csv_heading_out_of_range_is_rejected_as_by_the_general_path(tmp_path, monkeypatch, bad):
+    """The fixed-layout columns skip the empty / NaN / bad-stamp masks; a heading outside
+    [-180, 360] still gets the general rule: that line rejected as out of range, the rest kept."""
+    rng = np.random.default_rng(8)
+    n = 6000
+    t = 1717200000.0 + np.arange(n) * 0.02
+    rows = [f"{a:.3f},{b:08.3f}\n" for a, b in zip(t, rng.uniform(0, 359.999, n))]
+    rows[777] = f"{t[777]:.3f},{bad:>08s}\n"
+    p = tmp_path / "fx.csv"
+    p.write_text("time,heading\n" + "".join(rows))
+    log = read_heading(p)
+    assert log.rejected == {"out_of_range": 1} and log.n == n - 1 and log.first_bad["out_of_range"] == [779]
+    assert_same_log(log, _read_general(p, monkeypatch))
+
+
 def test_nmea_pieces_and_chunks_do_not_change_the_result(tmp_path, monkeypatch):
     """Splitting a chunk into pieces (and the file into chunks) is invisible in the result."""
     import headcheck.readers as R
