@@ -659,3 +659,23 @@ def test_lead_digits_value_is_the_digits_value(values, spread, sort):
     cols = list(range(13))
     np.testing.assert_array_equal(_lead_digits_value(M, cols), _digits_value(M, cols))
     np.testing.assert_array_equal(_lead_digits_value(M, cols), vals)
+
+
+_SPECIAL = [0.0, -0.0, 360.0, np.nextafter(360.0, 0.0), -1e-300, 5e-324, 720.5, -359.0, np.nan, -np.nan,
+            np.inf, -np.inf]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.one_of(st.floats(0.0, 359.999), st.sampled_from(_SPECIAL)), min_size=1, max_size=40))
+def test_readers_wrap360_equals_wrap360_bit_for_bit(vals):
+    """The readers' _wrap360 (one pass when every value is in [+0.0, 360)) is angles.wrap360,
+    sign of zero included, whatever the values."""
+    from headcheck.angles import wrap360
+    from headcheck.readers._bytes import _wrap360
+
+    h = np.array(vals, dtype=np.float64)
+    with np.errstate(invalid="ignore"):  # (inf has no remainder)
+        want = wrap360(h.copy())
+        got = _wrap360(h.copy())
+    np.testing.assert_array_equal(got, want)
+    assert np.array_equal(np.signbit(got), np.signbit(want))

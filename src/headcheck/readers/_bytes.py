@@ -16,9 +16,16 @@ from ._source import Source, open_source
 CHUNK_BYTES = 16 << 20
 
 
+#: The bits of 360.0: a float64 is in [+0.0, 360.0) (not -0.0, not NaN) exactly when its bits,
+#: read as an unsigned integer, are below these (a negative number or -0.0 has the sign bit).
+_BITS_360 = int(np.float64(360.0).view(np.uint64))
+
+
 def _wrap360(h, inplace=False):
     """wrap360 of a float64 array; values already in [0, 360) only lose a negative zero."""
     h = np.asarray(h, dtype=np.float64)
+    if h.size and h.flags.writeable and h.ndim == 1 and int(h.view(np.uint64).max()) < _BITS_360:
+        return h  # every value in [+0.0, 360.0): remainder(x, 360) == x, bit for bit (one pass)
     lo = h.min() if h.size else 0.0
     if h.size and lo >= 0.0 and h.max() < 360.0:  # (False if a NaN is there)
         if h.flags.writeable and h.ndim == 1 and (lo != 0.0 or not np.signbit(h[h == 0.0]).any()):
