@@ -45,7 +45,7 @@ __all__ = ["read_nmea", "nmea_chunk", "choose_key", "NmeaScan", "skipped_by_reas
 #: A chunk is parsed in pieces of about this many bytes (per-piece temporaries stay in cache).
 _PIECE_BYTES = 4 << 20
 #: Samples from which the stamps and the headings are concatenated on two threads (12 h at
-#: 100 Hz: 17 -> 9 ms at the end of the read, when the pool is idle).
+#: 100 Hz: 16 -> 10 ms at the end of the read, when the pool is idle).
 _CONCAT_APART = 1 << 18
 #: Skip reason of block-record lines (no stamp of their own) not of the chosen sentence.
 CONTINUATION = "continuation"
