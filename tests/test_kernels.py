@@ -261,3 +261,24 @@ def test_compile_all_notifies_once_when_compiling(monkeypatch):
     assert kernels.compile_all() and kernels.compile_all()
     assert len(msgs) == 1 and "compiling" in msgs[0]
     kernels.set_notifier(None)
+
+
+@pytest.mark.parametrize("kind", ["regular", "a gap", "a nan"])
+def test_median_step_and_range_with_the_kernels_is_numpys(monkeypatch, kind):
+    """The kernels' branch takes the step range block by block (no diff array): np.median,
+    np.min and np.max of np.diff(t) all the same, across several blocks."""
+    import headcheck.stats.steps as S
+
+    monkeypatch.setattr(S, "BLOCK", 1000)  # several blocks of steps
+    rng = np.random.default_rng(7)
+    d = 0.02 + rng.normal(0, 1e-4, 5432)
+    if kind == "a gap":
+        d[4321] = 5.0
+    t = 1.7e9 + np.r_[0.0, np.cumsum(d)]
+    if kind == "a nan":
+        t[2500] = np.nan
+    steps = np.diff(t)
+    monkeypatch.setenv("HEADCHECK_JIT", "always")
+    got = S.median_step_and_range(t)
+    for g, w in zip(got, (np.median(steps), np.min(steps), np.max(steps))):
+        assert g == w or (np.isnan(g) and np.isnan(w))

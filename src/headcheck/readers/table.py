@@ -684,12 +684,6 @@ def table_rows(df, lineno, tname, hname, unit, tally, *, date_name=None, time_fo
     """Typed, checked time and heading of the rows of one table (or chunk)."""
     tkw = dict(date_name=date_name, time_format=time_format, path=path)
     nrows = df.height
-    if isinstance(df, _NumFrame) and tname is not None:
-        # columns decoded from digits (column_values): no empty, NaN or bad stamp, so the rule
-        # below comes down to the heading range, without its all-false / all-true masks
-        h = to_deg(df.data[hname], unit)
-        if h.size and bool(np.min(h) >= -180.0) and bool(np.max(h) <= 360.0):
-            return df.data[tname], h, np.ones(nrows, dtype=bool), "seconds"
     h, empty, isnan = column_values(df, hname, "num")
     h = to_deg(h, unit)
     if tname is not None and not empty.any():

@@ -69,10 +69,17 @@ def median_step_and_range(t) -> tuple[float, float, float]:
         v = _median_step_by_count(t, 0.0, ext)
         if v is not None:
             return v, float(np.min([e[0] for e in ext])), float(np.max([e[1] for e in ext]))
+    if K is not None:  # the kernel's selection; the extremes block by block, without a diff array
+        n1 = t.size - 1
+        buf = np.empty(min(BLOCK, n1))
+        lo = hi = None
+        for a in range(0, n1, BLOCK):
+            st = stamp_steps(t, a, min(a + BLOCK, n1), 0.0, out=buf[:min(BLOCK, n1 - a)])
+            lo = st.min() if lo is None else np.minimum(lo, st.min())  # (NaN-propagating, as np.min)
+            hi = st.max() if hi is None else np.maximum(hi, st.max())
+        return median_step(t), float(lo), float(hi)
     d = np.diff(t)
     lo, hi = float(d.min()), float(d.max())
-    if K is not None:  # the kernel's selection
-        return median_step(t), lo, hi
     return float(np.median(d, overwrite_input=True)), lo, hi  # (median_step's last resort)
 
 
