@@ -33,7 +33,8 @@ Time is the best of N runs (N = 3 up to 12 h, 1 above, ``--repeat``), peak RSS t
 runs. The runs go in rounds, each mode once per round in an order rotated from round to round, so
 that on a machine whose speed drifts every mode's best samples the same phases as the naive
 pipeline's; the summary also gives the median over the rounds of each mode's time over the naive
-time of the same round.
+time of the same round, and from 3 rounds their geometric mean with a 95 % confidence interval
+(Student t on the log ratios): "no slower than naive" is supported when the interval lies below 1.
 Before timing, each mode runs once on a 6-minute pair (kernels loaded or compiled; that
 first-run time is printed, not tabled). In-memory modes are skipped with a message when 1.3 x
 the RAM they would need (the growth per line measured on the shorter lengths, scaled) is not
@@ -266,10 +267,34 @@ def summary(mode, stdout):
     return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in out.items()}
 
 
+def paired_ratio(ratios, level=0.95):
+    """Geometric mean of a mode's same-round time ratios to the naive run and its confidence
+    interval (Student t on the log ratios: the rounds pair the two under the same machine
+    phase, so the log ratios are taken as independent); None with fewer than 3 rounds.
+    Returns {'n', 'geo_mean', 'ci': [lo, hi], 'level'}."""
+    r = np.log(np.asarray(ratios, dtype=float))
+    if r.size < 3:
+        return None
+    from scipy import stats
+
+    m, se = float(r.mean()), float(r.std(ddof=1)) / np.sqrt(r.size)
+    h = float(stats.t.ppf(0.5 + level / 2, r.size - 1)) * se
+    return {"n": int(r.size), "geo_mean": float(np.exp(m)), "ci": [float(np.exp(m - h)), float(np.exp(m + h))],
+            "level": level}
+
+
 def _rounds(row) -> str:
-    """The median of a mode's same-round ratios to the naive run, when there are several rounds."""
+    """The median of a mode's same-round ratios to the naive run, when there are several rounds,
+    and their geometric mean with its confidence interval, from 3 rounds."""
     x = row.get("x_naive_rounds")
-    return f" (median of its {row['repeat']} same-round ratios: {x:.2f})" if x is not None and row["repeat"] > 1 else ""
+    if x is None or row["repeat"] <= 1:
+        return ""
+    out = f" (median of its {row['repeat']} same-round ratios: {x:.2f}"
+    p = row.get("x_naive_paired")
+    if p:
+        out += (f"; geometric mean {p['geo_mean']:.3f}, {100 * p['level']:.0f} % CI {p['ci'][0]:.3f}-{p['ci'][1]:.3f}: "
+                + ("below 1" if p["ci"][1] < 1 else "above 1" if p["ci"][0] > 1 else "1 inside"))
+    return out + ")"
 
 
 def main(argv=None):
@@ -379,6 +404,7 @@ def main(argv=None):
                 size_rows[mode] = {"hours": hours, "mode": mode, "repeat": len(rs), "s": best["s"],
                                    "all_s": [r["s"] for r in rs],
                                    "x_naive_rounds": float(np.median(paired)) if paired and mode != "pynmea2" else None,
+                                   "x_naive_paired": paired_ratio(paired) if mode not in ("pynmea2", "naive") else None,
                                    "peak_mb": peak, "summary": summary(mode, best["stdout"])}
                 print(f"  {mode:<7} best of {len(rs)}: {best['s']:.2f} s, peak RSS {peak:.0f} MB; "
                       f"{size_rows[mode]['summary']}", flush=True)

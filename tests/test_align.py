@@ -388,6 +388,16 @@ def test_offset_estimate_object_and_sign():
     assert al.offset_applied_s == pytest.approx(e.offset_s, abs=1e-12)
 
 
+def test_offset_auto_without_heading_motion_says_why():
+    """A steady heading carries no timing information: offset='auto' refuses, naming the pair,
+    the estimator's reason and what to give instead."""
+    t = np.arange(0, 600, 0.1)
+    a, b = log(t, np.full(t.size, 42.0), "a.csv"), log(t, np.full(t.size, 42.1), "b.csv")
+    with pytest.raises(InputError, match=r"a\.csv vs b\.csv.*cannot be estimated \(no heading motion to "
+                                         r"correlate\); give the offset in seconds, or none"):
+        align(a, b, offset="auto")
+
+
 # --------------------------------------------------------------------------- the blocked numpy path
 
 

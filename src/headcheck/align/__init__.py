@@ -215,12 +215,15 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
             raise InputError(log.path, f"the median step of the time stamps is {p:g} s: most stamps repeat or "
                              "do not increase (drop duplicate stamps first, as the readers do)")
 
+    why = []  # the estimator's reason when it cannot estimate
+
     def estimate():
         try:
             e = offset_mod.estimate_offset_arrays(tested.t, ht, reference.t, reference.heading, max_offset_s,
                                                   prep=prep)
             return e.offset_s, (e.sd_s if math.isfinite(e.sd_s) else None)
-        except ValueError:
+        except ValueError as exc:
+            why.append(str(exc))
             return None, None
 
     # clock offset: needed first only to apply it; otherwise estimated in a thread beside the
@@ -229,7 +232,9 @@ def align(tested: HeadingLog, reference: HeadingLog, *, tolerance_s=None, max_ga
     if offset == "auto":
         est, est_sd = estimate()
         if est is None:
-            raise InputError(f"{tested.path} vs {reference.path}", "offset='auto' but the clock offset cannot be estimated")
+            raise InputError(f"{tested.path} vs {reference.path}",
+                             f"offset='auto' but the clock offset cannot be estimated ({'; '.join(why)}); "
+                             "give the offset in seconds, or none")
         applied = float(est)
     else:
         applied = 0.0 if offset == "none" else float(offset)
