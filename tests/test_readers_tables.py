@@ -11,6 +11,8 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from headcheck.errors import InputError
 from headcheck.readers import (HeadingChunks, read_difference, read_heading, read_many, read_navigation_table)
@@ -67,6 +69,94 @@ def test_date_and_time_columns(tmp_path, explicit):
     np.testing.assert_allclose(got, log.t, rtol=0, atol=1e-6)
     s = chunks.summary()
     assert s.lines == N and sum(s.rejected.values()) == 0
+
+
+def _ws_rows(ts, h, layout):
+    if layout == "matlab":  # save -ascii -double: leading spaces, exponents, no header
+        return "".join(f"   {t.timestamp():.16e}   {v:.16e}\n" for t, v in zip(ts, h))
+    # mixed: tabs on every other line only, so no one separator character splits all lines
+    sep, end = {"space": (" ", "\n"), "runs": ("   ", "  \n"), "mixed": (" \t ", "\r\n")}[layout]
+    seps = [sep if layout != "mixed" or i % 2 else "  " for i in range(len(ts) + 1)]
+    return f"time{seps[0]}heading{end}" + "".join(f"{t.timestamp():.3f}{s}{v:.2f}{end}"
+                                                   for t, v, s in zip(ts, h, seps[1:]))
+
+
+@pytest.mark.parametrize("layout", ["space", "runs", "mixed", "matlab"])
+def test_whitespace_separated_columns(tmp_path, layout):
+    """Fields separated by runs of spaces or tabs (MATLAB's ``save -ascii``, fixed-width exports)
+    read as their comma-separated twin; a blank line, a comment and a line of three fields are
+    counted; chunked reading gives the same samples."""
+    ts = stamps()
+    (h,) = headings()
+    text = _ws_rows(ts, h, layout)
+    lines = text.splitlines(keepends=True)
+    k = 1 if layout != "matlab" else 0  # the first data line
+    body = lines[k + 40].rstrip("\r\n")
+    lines[k + 40] = body + " 7" + lines[k + 40][len(body):]  # three fields: rejected
+    lines.insert(k + 10, "  \n")
+    lines.insert(k + 20, "# logger restarted\n")
+    p = tmp_path / "ws.txt"
+    p.write_text("".join(lines))
+    log = read_heading(p)
+    assert log.lines == N + 2 and log.n == N - 1 and accounted(log)
+    assert log.rejected == {"field_count": 1} and log.skipped == {"blank": 1, "comment": 1}
+    assert log.first_bad["field_count"] == [k + 40 + 3]  # after the blank line and the comment
+    keep = np.arange(N) != 40
+    want_t = [float(f"{t.timestamp():.16e}") if layout == "matlab" else round(t.timestamp(), 3) for t in ts]
+    np.testing.assert_array_equal(log.t, np.asarray(want_t)[keep])
+    np.testing.assert_array_equal(log.heading, h[keep])
+    assert log.source == ("heading" if layout != "matlab" else "column_2")
+    chunks = HeadingChunks(p, chunk_bytes=2048)
+    got = [np.concatenate(a) for a in zip(*chunks)]
+    np.testing.assert_array_equal(got[0], log.t)
+    np.testing.assert_array_equal(got[1], log.heading)
+    assert chunks.to_dict()["used"] == log.n and chunks.to_dict()["t_end"] == log.t[-1]
+
+
+def test_whitespace_separated_date_and_time(tmp_path):
+    ts = stamps()
+    (h,) = headings()
+    p = tmp_path / "dt.txt"
+    p.write_text("date time heading\n" + "".join(
+        f"{t:%Y/%m/%d} {t:%H:%M:%S}.{t.microsecond // 1000:03d}  {v:.2f}\n" for t, v in zip(ts, h)))
+    log = read_heading(p)
+    assert log.to_dict()["time_columns"] == ["date", "time"] and log.n == N and accounted(log)
+    np.testing.assert_allclose(log.t, [t.timestamp() for t in ts], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(log.heading, h)
+
+
+def test_a_space_inside_a_field_keeps_the_separator(tmp_path):
+    """``2024-09-16 00:00:08.778,12.34``: as many lines split on ',' as on whitespace, so ','
+    (a separator character) is the separator, and the stamp keeps its space."""
+    ts = stamps()
+    (h,) = headings()
+    p = tmp_path / "isospace.csv"
+    p.write_text("time,heading\n" + "".join(f"{t:%Y-%m-%d %H:%M:%S}.{t.microsecond // 1000:03d},{v:.2f}\n"
+                                            for t, v in zip(ts, h)))
+    log = read_heading(p)
+    assert log.source == "heading" and log.n == N and accounted(log)
+    np.testing.assert_allclose(log.t, [t.timestamp() for t in ts], rtol=0, atol=1e-6)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.sampled_from([b"a", b"7", b".", b" ", b"\t", b"\r", b"\n", b"  ", b" \r\n"]), max_size=40))
+def test_whitespace_to_tabs_property(parts):
+    """Line by line as ``re.split`` would: a CR ending a line and the runs of spaces and tabs at the
+    ends go, each run between two fields becomes one tab, and the newlines stay."""
+    import re
+
+    from headcheck.readers.table import whitespace_to_tabs
+
+    b = b"".join(parts)
+    segs = b.split(b"\n")
+    want = []
+    for i, seg in enumerate(segs):
+        if i < len(segs) - 1 and seg.endswith(b"\r"):
+            seg = seg[:-1]
+        seg = seg.strip(b" \t")
+        want.append(b"\t".join(re.split(rb"[ \t]+", seg)) if seg else b"")
+    got = whitespace_to_tabs(np.frombuffer(b, dtype=np.uint8)).tobytes()
+    assert got == b"\n".join(want)
 
 
 def test_empty_fields_are_counted(tmp_path):

@@ -1059,7 +1059,7 @@ def _stream(tested_path, reference_path, tk, rk, pair_name, offset, *, tolerance
     peak = max(eng.peak, est_peak) if offset == "auto" else eng.peak + est_peak
     return eng.result(t_off=t_off, t_off_sd=t_off_sd,
                       reader_rejected={"tested": sum_t.rejected, "reference": sum_r.rejected},
-                      tested=sum_t.to_dict(), reference=sum_r.to_dict(), peak_buffer=peak,
+                      tested=readers[0].to_dict(), reference=readers[1].to_dict(), peak_buffer=peak,
                       offset_blocks=len(est.ests), offset_blocks_failed=est.failed)
 
 

@@ -46,6 +46,7 @@ class HeadingChunks:
         self.address = None
         self._dropped = 0
         self.header_line = None
+        self.t_start = self.t_end = None  # the first and last stamps passed on (s)
 
     def __iter__(self):
         if self.format == "nmea":
@@ -62,6 +63,9 @@ class HeadingChunks:
         self._dropped += int((~keep).sum())
         t, h = t[keep], h[keep]
         self.n += t.size
+        if t.size:
+            self.t_start = float(t[0]) if self.t_start is None else self.t_start
+            self.t_end = float(t[-1])
         return t, _wrap360(h), prev_max
 
     def _iter_nmea(self):
@@ -157,6 +161,13 @@ class HeadingChunks:
                           source=self.source, lines=self.lines, rejected=rej, first_bad=first,
                           skipped=_clean_counts(self.skipped), address=self.address, time_basis="stream",
                           header_line=self.header_line, **self._src.describe())
+
+
+    def to_dict(self) -> dict:
+        """:meth:`HeadingLog.to_dict` of :meth:`summary`, with the samples this reader passed on:
+        ``n`` and ``used`` (as a log's), ``t_start`` and ``t_end``; ``median_period_s`` stays None
+        (the steps are not kept)."""
+        return dict(self.summary().to_dict(), n=self.n, used=self.n, t_start=self.t_start, t_end=self.t_end)
 
 
 def iter_heading_chunks(path, **kw) -> HeadingChunks:

@@ -43,8 +43,20 @@ def _looks_iso(s: str) -> bool:
     return bool(parse_iso(b, np.array([0]), np.array([b.size]))[1][0])
 
 
+#: The separator of a table whose fields are separated by runs of spaces or tabs (MATLAB's
+#: ``save -ascii``, fixed-width logger exports): no single character, so the fixed-layout paths
+#: decline it and :func:`table_lines` reads it as tab-separated after :func:`whitespace_to_tabs`.
+WHITESPACE = "whitespace"
+
+
 def _fields(line: str, sep: str) -> list:
+    if sep == WHITESPACE:
+        return [_unquote(c) for c in line.split()]
     return [_unquote(c.strip()) for c in line.split(sep)]
+
+
+def _nfields(line: str, sep: str) -> int:
+    return len(line.split()) if sep == WHITESPACE else line.count(sep) + 1
 
 
 def _unquote(c: str) -> str:
@@ -68,10 +80,11 @@ def _head_lines(src: Source) -> list:
 
 def _choose_sep(content: list) -> tuple[str, int]:
     """Separator and modal field count: the separator whose modal count (>= 2) the most lines
-    of the head share (tab, then ';', then ',' on ties); ',' with 1 field for one column."""
+    of the head share (tab, then ';', then ',' on ties; runs of whitespace, :data:`WHITESPACE`,
+    only when more lines share its count than any separator's); ',' with 1 field for one column."""
     best = (",", 1, 0)
-    for sep in ("\t", ";", ","):
-        counts = [ln.count(sep) + 1 for ln in content]
+    for sep in ("\t", ";", ",", WHITESPACE):
+        counts = [_nfields(ln, sep) for ln in content]
         m = max(set(counts), key=lambda c: (counts.count(c), c))
         score = counts.count(m)
         if m >= 2 and score > best[2]:
@@ -93,7 +106,7 @@ def csv_head(src: Source):
         raise InputError(path, "empty file" if not src.head.strip() else "no data rows")
     sep, m = _choose_sep([ln for _, ln in content[:200]])
     first_data = next((k for k, (_, ln) in enumerate(content)
-                       if ln.count(sep) + 1 == m and any(_is_number(c) for c in _fields(ln, sep))), None)
+                       if _nfields(ln, sep) == m and any(_is_number(c) for c in _fields(ln, sep))), None)
     if first_data is None:  # no line with numbers: the first line decides, as a header or data
         skip, first = content[0]
         fields = _fields(first, sep)
@@ -361,6 +374,8 @@ def table_lines(buf, line1, sep, names, wanted, decimal, path, tally: Tally, ski
     Float64 for the ``wanted`` columns when all of them parse."""
     import polars as pl
 
+    if sep == WHITESPACE:
+        buf, sep = whitespace_to_tabs(buf), "\t"
     s, e, nf = _lines_and_fields(buf, ord(sep))
     lines = int(s.size)
     ws = b" \t\r".replace(sep.encode(), b"")  # stripped from the line ends (a field may be empty)
@@ -422,6 +437,36 @@ def table_lines(buf, line1, sep, names, wanted, decimal, path, tally: Tally, ski
     if df.height != lineno.size:
         raise InputError(path, f"CSV tokeniser found {df.height} rows in {lineno.size} lines")
     return df, lineno, lines
+
+
+def whitespace_to_tabs(buf):
+    """The lines of ``buf`` (uint8) with each run of spaces and tabs between two fields made one
+    tab, and the runs at the line ends (a CR before the newline too) removed; the newlines stay,
+    so every line keeps its number.
+
+    Examples
+    --------
+    >>> whitespace_to_tabs(np.frombuffer(b"  1.5   20\\t 3 \\r\\n\\n 4 5", np.uint8)).tobytes()
+    b'1.5\\t20\\t3\\n\\n4\\t5'
+    """
+    nl = buf == 10
+    ws = (buf == 32) | (buf == 9)
+    ws[:-1] |= (buf[:-1] == 13) & nl[1:]  # a CR ending a line
+    if not ws.any():
+        return buf
+    after = np.empty_like(ws)  # the byte before is whitespace or a line's end (or there is none)
+    after[0] = True
+    after[1:] = ws[:-1] | nl[:-1]
+    run = np.flatnonzero(ws & ~after)  # the first byte of each run inside or at the end of a line
+    field = np.flatnonzero(~ws)  # the next byte that is not whitespace: a field, or the line's end
+    nxt = np.searchsorted(field, run)
+    inner = nxt < field.size
+    inner[inner] = ~nl[field[nxt[inner]]]
+    keep = ~ws
+    keep[run[inner]] = True
+    out = buf[keep]
+    out[ws[keep]] = 9
+    return out
 
 
 def _lines_and_fields(buf, sep: int):
