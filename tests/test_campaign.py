@@ -595,3 +595,39 @@ def test_one_csv_with_two_channels_as_tested_and_reference(tmp_path, capsys):
     assert r["n"] == n and r["mean"] == pytest.approx(x.mean(), abs=1e-6)
     assert r["var"] == pytest.approx(x.var(ddof=1), rel=1e-6)
     assert r["sources"]["tested"]["source"] == "gyro1" and r["sources"]["reference"]["source"] == "ins"
+
+
+@pytest.mark.parametrize("bad, warned, reserved", [(200, False, False), (600, True, False), (2000, True, True)])
+def test_lines_lost_to_the_readers_warn_then_reserve(tmp_path, capsys, bad, warned, reserved):
+    """A difference series of 20 000 lines, ``bad`` of them malformed: up to 1 % of the data lines
+    nothing is said; above, a warning names the file, the count, the share and the first bad line;
+    from 10 % the verdict carries a reservation ("pass, with reservations"; this short run has one
+    of its own, fewer than 3 Schuler periods)."""
+    rng = np.random.default_rng(5)
+    (f,) = _difference_files(tmp_path, [1.0], 0.5, 20000, rng)
+    lines = f.read_text().splitlines()
+    idx = np.sort(rng.choice(np.arange(1, 20001), bad, replace=False))
+    for i in idx:
+        lines[i] = lines[i].split(",")[0] + ",1.2.3"
+    f.write_text("\n".join(lines) + "\n")
+    assert cli.main(["analyze", "--run", "R", "--difference", str(f), "--sigma-ref", "0.5", "--eps-ref", "0.02",
+                     "--sigma-max", "1.2", "--units", "arcmin", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)["runs"][0]
+    assert r["n"] == 20000 - bad and sum(r["sources"]["difference"]["rejected"].values()) == bad
+    msgs = [w for w in r["warnings"] if "data lines" in w]
+    assert len(msgs) == int(warned)
+    if warned:
+        assert msgs[0].startswith(f"{f} (difference): {bad} of 20000 data lines ({100 * bad / 20000:.3g} %) rejected")
+        assert f"the first at line {idx[0] + 1}" in msgs[0]
+    assert any("data lines rejected" in s for s in r["reservations"]) == reserved
+    assert r["verdict"] == "pass" and (r["verdict_text"] == "pass, with reservations" or not reserved)
+
+
+def test_reader_losses_thresholds():
+    src = lambda used, lost: {"t": {"path": "t", "used": used, "rejected": {"nan": lost}, "first_bad": {}}}  # noqa: E731
+    assert campaign.reader_losses(src(99, 1)) == ((), ())  # 1 %: said in the source line only
+    w, r = campaign.reader_losses(src(98, 2))
+    assert len(w) == 1 and "2 of 100 data lines (2 %)" in w[0] and r == ()
+    w, r = campaign.reader_losses(src(90, 10))
+    assert r == ("t: 10 % of the data lines rejected",)
+    assert campaign.reader_losses({"t": {"path": "t", "used": 0, "rejected": {}}}) == ((), ())

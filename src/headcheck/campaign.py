@@ -1070,6 +1070,45 @@ def _estimate_extras(diag, al: AlignmentSummary | None, correlation_aware: bool,
     return kw
 
 
+#: Share of a log's data lines (used + rejected) whose rejection the run warns about, and the share
+#: from which the verdict carries a reservation: the samples used may not represent the run when
+#: most of its lines are lost (a rejection that depends on the heading or on time biases the estimate).
+REJECTED_WARN_SHARE = 0.01
+REJECTED_RESERVATION_SHARE = 0.10
+
+
+def reader_losses(sources: dict) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(warnings, reservations) about the lines the readers rejected, from a run's ``sources``
+    (``{"tested": {...}, "reference": {...}}`` or ``{"difference": {...}}``, each with ``used``,
+    ``rejected`` and ``first_bad``): a warning for each log that lost more than
+    :data:`REJECTED_WARN_SHARE` of its data lines, a reservation from :data:`REJECTED_RESERVATION_SHARE`.
+
+    Examples
+    --------
+    >>> w, r = reader_losses({"tested": {"path": "t.csv", "used": 90, "rejected": {"malformed": 10},
+    ...                                  "first_bad": {"malformed": [12]}}})
+    >>> r
+    ('t.csv: 10 % of the data lines rejected',)
+    """
+    warnings, reservations = [], []
+    for role, src in sources.items():
+        rej = {k: int(v) for k, v in (src.get("rejected") or {}).items() if v}
+        lost, used = sum(rej.values()), int(src.get("used") or 0)
+        if not lost or lost <= REJECTED_WARN_SHARE * (lost + used):
+            continue
+        share = lost / (lost + used)
+        first = min((v[0] for v in (src.get("first_bad") or {}).values() if v), default=None)
+        why = ", ".join(f"{k} {v}" for k, v in sorted(rej.items(), key=lambda kv: -kv[1]))
+        path = src.get("path", role)
+        warnings.append(f"{path} ({role}): {lost} of {lost + used} data lines ({100 * share:.3g} %) rejected "
+                        f"({why}{f'; the first at line {first}' if first is not None else ''}): the estimate "
+                        "rests on the rest; if the rejection depends on the heading or on time (a logger "
+                        "fault), it is biased")
+        if share >= REJECTED_RESERVATION_SHARE:
+            reservations.append(f"{path}: {100 * share:.3g} % of the data lines rejected")
+    return tuple(warnings), tuple(reservations)
+
+
 def _diagnose(x, t, segments, cfg, m, mom):
     from . import diagnostics
 
@@ -1105,6 +1144,9 @@ def analyze_run(spec: RunSpec, cfg: CampaignConfig, progress=_noop, cache=None) 
     mean_sd = float(diag.mean_sd) if use and diag.mean_sd is not None else None  # correlation-aware
     var_dx = diag.var_dx if use else None
     extras = _estimate_extras(diag, pairs.alignment, use, streaming=x is None)
+    lost_warnings, lost_reservations = reader_losses(pairs.sources)
+    if lost_reservations:
+        extras["reservations"] = tuple(extras.get("reservations", ())) + lost_reservations
     sd = pairs.stream_diagnostics
     stream_notes: list[str] = []
     if corr and sd is not None and math.isfinite(sd.var_dx) and sd.var_dx > 0:
@@ -1145,6 +1187,7 @@ def analyze_run(spec: RunSpec, cfg: CampaignConfig, progress=_noop, cache=None) 
                         "at 1 s, so periods and the Allan deviation are in samples, not seconds")
     warnings += list(est.warnings)
     warnings += _estimate_warnings(est, diag, mom, cfg, use)
+    warnings += lost_warnings
     if spec.tested is not None and spec.reference is not None and spec.tested.key() == spec.reference.key():
         warnings.append(f"the tested and the reference log are the same file ({spec.tested.path}) read the "
                         "same way: identical channels, x = 0; no sigma can be estimated")
