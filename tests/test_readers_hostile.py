@@ -193,6 +193,42 @@ def test_bom_and_utf16(tmp_path, enc, bom, label):
     np.testing.assert_array_equal(ln.heading, hs)
 
 
+@pytest.mark.parametrize("wrap", ["plain", "gzip"])
+def test_lines_ended_by_cr_alone(tmp_path, wrap):
+    """Classic Mac OS line ends (CR alone): each CR is a newline, for tables, NMEA, difference
+    series and chunked reading, with the same samples and line numbers as the LF file, and the
+    source says so; a CR inside LF lines stays a character."""
+    pack = gzip.compress if wrap == "gzip" else (lambda b: b)
+    rows, t, h = csv_rows(500)
+    rows[99] = rows[99].split(",")[0] + ",x"  # line 101: malformed
+    text = ("time,heading\n" + "\n".join(rows) + "\n").encode()
+    p = tmp_path / "cr.csv"
+    p.write_bytes(pack(text.replace(b"\n", b"\r")))
+    log = read_heading(p)
+    assert log.line_endings == "CR" and log.to_dict()["line_endings"] == "CR" and accounted(log)
+    assert log.first_bad == {"malformed": [101]} and log.n == 499
+    keep = np.arange(500) != 99
+    np.testing.assert_array_equal(log.t, t[keep])
+    np.testing.assert_array_equal(log.heading, h[keep])
+    ch = HeadingChunks(p, chunk_bytes=1024)
+    np.testing.assert_array_equal(np.concatenate([a for a, _ in ch]), t[keep])
+    assert ch.to_dict()["line_endings"] == "CR" and ch.summary().first_bad == {"malformed": [101]}
+    lines, hs = nmea_lines()
+    pn = tmp_path / "cr.nmea"
+    pn.write_bytes(pack(("\r".join(lines) + "\r").encode()))
+    ln = read_heading(pn)
+    assert ln.format == "nmea" and ln.line_endings == "CR" and ln.n == len(lines) and accounted(ln)
+    np.testing.assert_array_equal(ln.heading, hs)
+    pd = tmp_path / "crx.csv"
+    pd.write_bytes(pack(b"t,x_arcmin\r" + b"".join(b"%d,%.2f\r" % (i, v) for i, v in enumerate(h[:50]))))
+    d = read_difference(pd)
+    assert d.to_dict()["line_endings"] == "CR" and d.x.size == 50
+    np.testing.assert_allclose(d.x, h[:50] / 60, rtol=0, atol=1e-12)
+    mixed = tmp_path / "mixed.csv"
+    mixed.write_bytes(text.replace(b"time,heading", b"time,heading\r", 1))  # header ends in CRLF
+    assert read_heading(mixed).line_endings is None
+
+
 def test_broken_utf16_is_refused(tmp_path):
     p = tmp_path / "bad16.csv"
     p.write_bytes(b"\xff\xfe" + "time,heading\n1,2\n".encode("utf-16-le") + b"\x00\xd8\x41\x00")  # lone surrogate
@@ -394,10 +430,12 @@ def _encode(data: bytes, how: str) -> bytes:
         return b"\xff\xfe" + data.decode("utf-8", "replace").encode("utf-16-le")
     if how == "crlf":
         return data.replace(b"\n", b"\r\n")
+    if how == "cr":
+        return data.replace(b"\n", b"\r")
     return data
 
 
-@given(_OPS, st.sampled_from(["plain", "plain", "gzip", "bom", "utf16", "crlf"]))
+@given(_OPS, st.sampled_from(["plain", "plain", "gzip", "bom", "utf16", "crlf", "cr"]))
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 def test_fuzz_table_readers(tmp_path, ops, how):
     """Every table reader on a mutated, re-encoded CSV: InputError or a fully accounted log."""

@@ -495,7 +495,9 @@ def _source_line(role, s: dict) -> str:
     for k in ("rejected", "skipped"):
         if s.get(k):
             parts.append(f"{k} " + ", ".join(f"{r} {c}" for r, c in s[k].items()))
-    for k in ("compression", "encoding"):
+    from .readers import TRANSFORMS
+
+    for k in TRANSFORMS:
         if s.get(k):
             parts.append(f"{k} {s[k]}")
     return "  " + "; ".join(str(p) for p in parts)

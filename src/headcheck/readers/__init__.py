@@ -49,7 +49,7 @@ from .. import kernels
 from ..errors import InputError
 from ._bytes import CHUNK_BYTES, parse_decimal, parse_iso
 from ._log import HeadingLog
-from ._source import Source, detect_format, open_source
+from ._source import TRANSFORMS, Source, detect_format, open_source
 from ._tally import FIRST_BAD, MAX_REPAIR_FRACTION, Reason, Tally
 from .chunks import HeadingChunks, iter_heading_chunks
 from .difference import DifferenceLog, read_difference
@@ -60,7 +60,7 @@ from .table import read_table_heading, read_table_headings
 
 __all__ = [
     "CHUNK_BYTES", "FIRST_BAD", "HEADING_TYPES", "MAX_REPAIR_FRACTION", "DifferenceLog", "HeadingChunks",
-    "HeadingLog", "Reason", "Source", "Tally", "detect_format", "iter_heading_chunks", "parse_decimal", "parse_iso",
+    "HeadingLog", "Reason", "Source", "TRANSFORMS", "Tally", "detect_format", "iter_heading_chunks", "parse_decimal", "parse_iso",
     "read_difference", "read_heading", "read_many", "read_navigation_table", "read_nmea", "read_table_heading",
     "read_table_headings",
 ]
@@ -234,7 +234,7 @@ def read_heading(path, *, format="auto", time_column=None, date_column=None, hea
         log = read_nmea(path, **_reader_options(path, fmt, read_nmea, given))
     else:
         log = read_table_heading(path, format=fmt, **_reader_options(path, fmt, read_table_heading, given))
-    if src is not None and (src.compression or src.encoding) and log.compression is None and log.encoding is None:
+    if src is not None and src.describe() and not (log.compression or log.encoding or log.line_endings):
         log = dataclasses.replace(log, **src.describe())
     kernels.release_free_memory(log.t.size)  # the parse's freed buffers, before the next step's peak
     return log

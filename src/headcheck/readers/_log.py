@@ -9,6 +9,7 @@ import numpy as np
 
 from ..jsonout import clean
 from ..stats.steps import median_step
+from ._source import TRANSFORMS
 
 #: Optional navigation series of :class:`readers.navigation.NavigationSeries` (by name).
 _NAV_SERIES = ("lat_deg", "lon_deg", "speed_kn", "course_deg", "rot_deg_s", "roll_deg", "pitch_deg")
@@ -24,8 +25,8 @@ class HeadingLog:
     Accounting: ``n + sum(rejected.values()) + sum(skipped.values()) == lines``. For a table,
     ``lines`` counts the lines after the header (``header_line``, 1-based; the title, comment
     and blank lines above it are not counted). ``compression`` ("gzip", "bz2", "xz") and
-    ``encoding`` ("utf-8-sig", "utf-16-le", "utf-16-be") say what was undone to read the file
-    (None: plain). ``talker`` (NMEA, e.g. "HE"; None for proprietary sentences) and
+    ``encoding`` ("utf-8-sig", "utf-16-le", "utf-16-be") and ``line_endings`` ("CR": lines
+    ended by a carriage return alone) say what was undone to read the file (None: plain). ``talker`` (NMEA, e.g. "HE"; None for proprietary sentences) and
     ``stamp_form`` (the logger stamp form) describe the source; ``navigation`` holds optional
     navigation series read beside the heading (:class:`readers.navigation.NavigationSeries`).
     """
@@ -43,6 +44,7 @@ class HeadingLog:
     time_basis: str = "unknown"  # "iso" | "epoch" | "seconds" | "rate"
     compression: str | None = None
     encoding: str | None = None
+    line_endings: str | None = None
     header_line: int | None = None
     talker: str | None = None
     stamp_form: str | None = None
@@ -93,7 +95,7 @@ class HeadingLog:
         }
         if self.time_columns:
             d["time_columns"] = list(self.time_columns)
-        for k in ("compression", "encoding", "header_line"):
+        for k in (*TRANSFORMS, "header_line"):
             if getattr(self, k) is not None:
                 d[k] = getattr(self, k)
         if self.navigation is not None:

@@ -25,7 +25,11 @@ import numpy as np
 from .._threads import cores, run_ranges
 from ..errors import InputError
 
-__all__ = ["Source", "open_source", "detect_format", "check_regular", "read_regular", "pread_into"]
+__all__ = ["Source", "TRANSFORMS", "open_source", "detect_format", "check_regular", "read_regular", "pread_into"]
+
+#: What :class:`Source` may undo to read a file, as its fields, the logs' fields and their
+#: ``to_dict`` keys name it (only the ones that apply are set).
+TRANSFORMS = ("compression", "encoding", "line_endings")
 
 #: Bytes examined to detect compression, encoding, binary data and the format.
 HEAD_BYTES = 1 << 16
@@ -121,8 +125,10 @@ class Source:
     """A regular text log file: its path, size, and what is undone to read it as UTF-8.
 
     ``compression`` is None, "gzip", "bz2" or "xz"; ``encoding`` is None (UTF-8 or ASCII
-    without a BOM), "utf-8-sig", "utf-16-le" or "utf-16-be". ``head`` holds the first
-    :data:`HEAD_BYTES` of the UTF-8 text (after decompression, without the BOM).
+    without a BOM), "utf-8-sig", "utf-16-le" or "utf-16-be"; ``line_endings`` is None, or "CR"
+    when the lines end in a carriage return alone (classic Mac OS): each CR is then read as a
+    newline. ``head`` holds the first :data:`HEAD_BYTES` of the UTF-8 text (after decompression,
+    without the BOM, CR made newline).
     """
 
     path: str
@@ -130,20 +136,17 @@ class Source:
     head: bytes
     compression: str | None = None
     encoding: str | None = None
+    line_endings: str | None = None
 
     @property
     def plain(self) -> bool:
-        """True when the file's bytes are the text (no decompression, no BOM, no transcoding)."""
-        return self.compression is None and self.encoding is None
+        """True when the file's bytes are the text (no decompression, no BOM, no transcoding,
+        newlines as they are)."""
+        return self.compression is None and self.encoding is None and self.line_endings is None
 
     def describe(self) -> dict:
-        """``{"compression": ..., "encoding": ...}`` with only what is not plain."""
-        d = {}
-        if self.compression:
-            d["compression"] = self.compression
-        if self.encoding:
-            d["encoding"] = self.encoding
-        return d
+        """``{"compression": ..., "encoding": ..., "line_endings": ...}`` with only what is not plain."""
+        return {k: getattr(self, k) for k in TRANSFORMS if getattr(self, k)}
 
     def open(self):
         """A binary stream of the UTF-8 text (close it after use)."""
@@ -176,6 +179,8 @@ class Source:
                 raw = raw.decode(self.encoding).lstrip("\ufeff").encode("utf-8")
             except UnicodeDecodeError as exc:
                 raise InputError(self.path, f"not valid {self.encoding.upper()} text at byte {exc.start}") from None
+        if self.line_endings == "CR":
+            raw = raw.replace(b"\r", b"\n")
         return np.frombuffer(raw, dtype=np.uint8)
 
 
@@ -187,17 +192,22 @@ class _Guarded:
 
     def readinto(self, b) -> int:
         try:
-            return self._f.readinto(b)
+            n = self._f.readinto(b)
         except _stream_errors() as exc:
             what = f"damaged {self._src.compression} data" if self._src.compression else "read error"
             raise InputError(self._src.path, f"{what}: {exc}") from None
+        if n and self._src.line_endings == "CR":  # (one byte for one: chunks need no carry)
+            a = np.frombuffer(b, dtype=np.uint8, count=n)
+            a[a == 13] = 10
+        return n
 
     def read(self, n=-1) -> bytes:
         try:
-            return self._f.read(n)
+            data = self._f.read(n)
         except _stream_errors() as exc:
             what = f"damaged {self._src.compression} data" if self._src.compression else "read error"
             raise InputError(self._src.path, f"{what}: {exc}") from None
+        return data.replace(b"\r", b"\n") if self._src.line_endings == "CR" else data
 
     def close(self):
         self._f.close()
@@ -285,7 +295,11 @@ def open_source(path) -> Source:
             k = int(bad[0])
             raise InputError(path, f"binary data (byte 0x{int(b[k]):02x} at offset {k}), not a text log"
                              + (f" (after {compression} decompression)" if compression else ""))
-    return Source(path=path, size=int(st.st_size), head=raw, compression=compression, encoding=encoding)
+    line_endings = None
+    if b"\r" in raw and b"\n" not in raw and not raw.startswith(b"PAR1"):  # lines that end in CR alone
+        line_endings, raw = "CR", raw.replace(b"\r", b"\n")
+    return Source(path=path, size=int(st.st_size), head=raw, compression=compression, encoding=encoding,
+                  line_endings=line_endings)
 
 
 def detect_format(path) -> str:

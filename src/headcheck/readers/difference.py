@@ -10,7 +10,7 @@ import numpy as np
 
 from ..angles import to_deg, unit_factor, wrap180
 from ..errors import InputError
-from ._source import detect_format
+from ._source import TRANSFORMS, detect_format
 from ._tally import Code, _check_repair, _clean_counts, _order_repair
 from .table import TIME_NAMES, column_values, pick_column, read_table
 
@@ -45,6 +45,7 @@ class DifferenceLog:
     time_column: str | None = None
     compression: str | None = None
     encoding: str | None = None
+    line_endings: str | None = None
 
     def to_dict(self) -> dict:
         d = {
@@ -61,7 +62,7 @@ class DifferenceLog:
             "first_bad": {k: list(v) for k, v in self.first_bad.items()},
             "skipped": dict(self.skipped),
         }
-        for k in ("compression", "encoding"):
+        for k in TRANSFORMS:
             if getattr(self, k) is not None:
                 d[k] = getattr(self, k)
         return d
