@@ -631,3 +631,24 @@ def test_reader_losses_thresholds():
     w, r = campaign.reader_losses(src(90, 10))
     assert r == ("t: 10 % of the data lines rejected",)
     assert campaign.reader_losses({"t": {"path": "t", "used": 0, "rejected": {}}}) == ((), ())
+
+
+def test_a_log_in_epoch_ms_pairs_with_one_in_seconds(tmp_path, capsys):
+    """Tested log stamped in epoch ms, reference in epoch seconds: the pairs are the same samples
+    and the difference the same as with both in seconds (independent: the same stamps, wrapped)."""
+    rng = np.random.default_rng(3)
+    n = 4000
+    ms = 1717200000000 + 100 * np.arange(n)
+    truth = (350.0 + 0.01 * np.arange(n)) % 360  # crosses north
+    g = np.round((truth + rng.normal(0, 1 / 60, n)) % 360, 5)
+    r = np.round((truth + rng.normal(0, 0.5 / 60, n)) % 360, 5)
+    ft, fr = tmp_path / "t.csv", tmp_path / "r.csv"
+    ft.write_text("time,heading\n" + "".join(f"{a},{b:.5f}\n" for a, b in zip(ms, g)))
+    fr.write_text("time,heading\n" + "".join(f"{a / 1000:.1f},{b:.5f}\n" for a, b in zip(ms, r)))
+    assert cli.main(["analyze", "--run", "A", "--tested", str(ft), "--reference", str(fr), "--sigma-ref", "0.5",
+                     "--eps-ref", "0.05", "--sigma-max", "2", "--units", "arcmin", "--json"]) == 0
+    run = json.loads(capsys.readouterr().out)["runs"][0]
+    x = ((g - r + 180) % 360 - 180) * 60
+    assert run["n"] == n and run["mean"] == pytest.approx(x.mean(), abs=1e-6)
+    assert run["sources"]["tested"]["stamp_form"] == "epoch_ms"
+    assert run["sources"]["reference"]["stamp_form"] == "seconds"

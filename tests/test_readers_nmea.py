@@ -557,3 +557,34 @@ def test_logger_stamps_leading_digits_checked_at_once_keep_every_value(tmp_path,
     keep[[500, 3000, n - 1]] = False  # the rows that go back in time
     np.testing.assert_array_equal(log.t, [float(f"{a:.2f}") for a in t[keep]])  # the decimals as written
     assert log.n == n - 3 and accounted(log)
+
+
+def test_epoch_ms_logger_stamps_are_seconds_for_headings_and_navigation(tmp_path, monkeypatch):
+    """``1717200000123,$INHDT,...``: a logger writing epoch milliseconds; headings and the GGA
+    navigation read beside them get the same POSIX seconds (Python's int division), and the log
+    says epoch_ms; the general scan and the chunked reader agree."""
+    n = 300
+    ms0 = 1717200000000
+    rows, want_t, want_h = [], [], []
+    for i in range(n):
+        ms = ms0 + 100 * i
+        h = (355.0 + 0.05 * i) % 360
+        rows.append(f"{ms},{sen(f'INHDT,{h:.2f},T')}")
+        if i % 10 == 0:
+            rows.append(f"{ms},{gga(ms / 1000 % 86400)}")
+        want_t.append(ms / 1000)
+        want_h.append(round(h, 2))
+    p = write(tmp_path, "ms.nmea", rows)
+    log = read_nmea(p, navigation=True)
+    assert log.stamp_form == "epoch_ms" and log.time_basis == "epoch_ms" and accounted(log)
+    np.testing.assert_array_equal(log.t, want_t)
+    np.testing.assert_allclose(log.heading, want_h, atol=1e-9)
+    nav = log.navigation
+    np.testing.assert_array_equal(nav.t, want_t[::10])
+    np.testing.assert_allclose(nav.lat_deg, 48.2005, atol=1e-6)
+    assert_same_log(log, read_general(p, monkeypatch, navigation=True))
+    from headcheck.readers import HeadingChunks
+
+    ch = HeadingChunks(p, chunk_bytes=2048)
+    np.testing.assert_array_equal(np.concatenate([t for t, _ in ch]), want_t)
+    assert ch.summary().stamp_form == "epoch_ms"

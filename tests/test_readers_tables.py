@@ -386,3 +386,45 @@ def test_parquet_directory_refused(tmp_path):
     d.mkdir()
     with pytest.raises(InputError, match="directory"):
         read_heading(d)
+
+
+@pytest.mark.parametrize("form", ["ms", "ms_named", "us", "datenum", "excel"])
+def test_numeric_stamps_in_other_units_are_seconds(tmp_path, form):
+    """Epoch ms / us (by their size, or a ``_ms`` column name for elapsed ms) and day counts
+    (MATLAB datenum, Excel) read as POSIX seconds, in memory, chunk by chunk and from Parquet,
+    and the log says which unit it was; expected values from Python's int division and datetime."""
+    import polars as pl
+
+    ts = stamps()
+    (h,) = headings()
+    ms = [round(t.timestamp() * 1000) for t in ts]
+    name = "time"
+    if form in ("ms", "ms_named"):
+        vals = [m - ms[0] if form == "ms_named" else m for m in ms]
+        text = [str(v) for v in vals]
+        want = [v / 1000 for v in vals]
+        name = "time_ms" if form == "ms_named" else "time"
+    elif form == "us":
+        text = [str(m * 1000) for m in ms]
+        want = [m / 1000 for m in ms]
+    else:
+        shift = 719529 if form == "datenum" else 25569
+        days = [(t - dt.datetime(1970, 1, 1, tzinfo=dt.timezone.utc)) / dt.timedelta(days=1) + shift for t in ts]
+        text = [f"{d:.10f}" for d in days]
+        want = [t.timestamp() for t in ts]
+    p = tmp_path / "u.csv"
+    p.write_text(f"{name},heading\n" + "".join(f"{a},{v:.2f}\n" for a, v in zip(text, h)))
+    unit = {"ms": "epoch_ms", "ms_named": "epoch_ms", "us": "epoch_us"}.get(form, form)
+    log = read_heading(p)
+    assert log.stamp_form == unit and log.to_dict()["time_basis"] == unit and accounted(log)
+    np.testing.assert_allclose(log.t, want, rtol=0, atol=1e-5 if form in ("datenum", "excel") else 0)
+    ch = HeadingChunks(p, chunk_bytes=1024)
+    np.testing.assert_array_equal(np.concatenate([a for a, _ in ch]), log.t)
+    assert ch.summary().stamp_form == unit
+    pq = tmp_path / "u.parquet"
+    col = pl.Series(name, [int(v) for v in text]) if form != "datenum" and form != "excel" else \
+        pl.Series(name, [float(v) for v in text])
+    pl.DataFrame({name: col, "heading": h}).write_parquet(pq)
+    lp = read_heading(pq)
+    assert lp.stamp_form == unit
+    np.testing.assert_array_equal(lp.t, log.t)

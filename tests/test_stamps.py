@@ -209,3 +209,56 @@ def test_stamp_bounds_equals_python_twin(rows):
         if lead:
             assert (ss[i] - ps[i], se[i] - ps[i]) == (lead[0][0], lead[-1][1])
             assert split_prefix(p) == (lead[0][0], lead[-1][1])
+
+
+# --------------------------------------------------------------------------- numeric stamps' unit
+
+from headcheck.readers import stamps as _st  # noqa: E402
+
+
+def _steps(t0, step, n=500):
+    return t0 + step * np.arange(n)
+
+
+@pytest.mark.parametrize("values, name, want", [
+    (_steps(1717200000.0, 0.1), None, None),  # POSIX seconds
+    (_steps(0.0, 0.01), None, None),  # seconds since the start
+    (_steps(1717200000000.0, 100.0), None, "epoch_ms"),
+    (_steps(1717200000e6, 1e5), None, "epoch_us"),
+    (_steps(1717200000e9, 1e8), None, "epoch_ns"),
+    (_steps(739404.0, 0.1 / 86400), None, "datenum"),  # MATLAB datenum of 2024-06-01 at 10 Hz
+    (_steps(45444.0, 1.0 / 86400), None, "excel"),  # Excel serial date at 1 Hz
+    (_steps(30000.0, 0.1), None, None),  # seconds of a day in the Excel span: steps of seconds
+    (_steps(739404.0, 0.1), None, None),  # seconds in the datenum span: steps of seconds
+    (_steps(0.0, 10.0), "time_ms", "epoch_ms"),  # elapsed ms, named
+    (_steps(0.0, 10.0), "t [us]", "epoch_us"),
+    (_steps(0.0, 10.0), "status", None),  # ("us" is a word of the name, not a part of one)
+])
+def test_numeric_time_unit(values, name, want):
+    got = _st.numeric_time_unit(values, name)
+    assert (got.name if got is not None else None) == want
+
+
+def test_numeric_time_unit_ignores_nan_and_refuses_impossible_sizes():
+    v = _steps(1717200000000.0, 100.0)
+    v[::7] = np.nan
+    assert _st.numeric_time_unit(v).name == "epoch_ms"
+    assert _st.numeric_time_unit(np.full(5, np.nan)) is None
+    with pytest.raises(InputError, match=r"log\.csv: time stamps of about 5e\+12: neither POSIX seconds"):
+        _st.numeric_time_unit(_steps(5e12, 100.0), path="log.csv")  # ms of the year 2128
+
+
+def test_time_unit_to_seconds_against_the_stdlib():
+    """ms / us by exact integer division (Python's int / int is correctly rounded), days by
+    datetime's calendar."""
+    ms = np.array([1717200000123, 1717200000223, 1717286399999], dtype=np.int64)
+    np.testing.assert_array_equal(_st.EPOCH_MS.to_seconds(ms.astype(float)), [int(v) / 1000 for v in ms])
+    us = np.array([1717200000123456, 1717200000223457])
+    np.testing.assert_array_equal(_st.EPOCH_US.to_seconds(us.astype(float)), [int(v) / 10**6 for v in us])
+    days = np.array([739404.0, 739404.25, 739404.5 + 1.0 / 86400])
+    want = [(dt.datetime(1970, 1, 1, tzinfo=UTC) + dt.timedelta(days=float(d) - 719529)).timestamp() for d in days]
+    np.testing.assert_allclose(_st.DATENUM.to_seconds(days), want, rtol=0, atol=1e-5)
+    assert dt.datetime.fromtimestamp(float(_st.DATENUM.to_seconds([739404.0])[0]), UTC) == \
+        dt.datetime(2024, 6, 1, tzinfo=UTC)
+    assert dt.datetime.fromtimestamp(float(_st.EXCEL.to_seconds([45444.0])[0]), UTC) == \
+        dt.datetime(2024, 6, 1, tzinfo=UTC)

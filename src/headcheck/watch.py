@@ -299,6 +299,7 @@ class LineParser:
         self.source: str | None = None
         self.last_t = -math.inf
         self.first_t: float | None = None
+        self.time_unit = "auto"  # the numeric stamps' unit, kept from the first batch with samples
 
     def feed(self, data: bytes) -> None:
         if data:
@@ -330,6 +331,7 @@ class LineParser:
         kw["format"] = self.format
         if self.format == "nmea" and self.address and "sentence" not in self.kw:
             kw["sentence"] = self.address
+        kw["time_unit"] = self.time_unit  # (decided by the first batch with samples)
         try:
             rd = HeadingChunks(self.path, chunk_bytes=max(READ_BYTES, 1 << 20), **kw)
         except TypeError as err:
@@ -344,6 +346,7 @@ class LineParser:
             # reader refused before reaching the end of the batch is a real error
             if ts or "need" in str(err.problem):
                 raise InputError(self.name, err.problem, err.line) from None
+        self.time_unit = rd.time_unit
         s = rd.summary()
         n_lines = data.count(b"\n") + (0 if data.endswith(b"\n") else 1)
         if self.format == "csv" and self.header is None:

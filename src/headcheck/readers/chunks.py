@@ -11,6 +11,7 @@ from ._source import detect_format, open_source
 from ._tally import Reason, Tally, _check_repair, _clean_counts, _ln_concat, _order_repair
 from .nmea import NmeaScan, choose_key, nmea_chunk
 from .nmea_fixed import KeyAcc
+from .stamps import numeric_time_unit
 from .table import choose_columns, csv_head, fixed_csv_rows, pair_date_column, table_lines, table_rows
 
 __all__ = ["HeadingChunks", "iter_heading_chunks"]
@@ -20,7 +21,9 @@ class HeadingChunks:
     """Iterate a heading log chunk by chunk: yields ``(t, heading)`` arrays.
 
     Memory is bounded by ``chunk_bytes`` (plus one chunk of output). Time order is repaired
-    across chunk boundaries exactly as :func:`read_heading` does. After the iteration,
+    across chunk boundaries exactly as :func:`read_heading` does. Numeric stamps in another unit
+    than seconds (epoch ms, MATLAB datenum, ...) are converted as the whole-file readers do, the unit
+    decided on the first chunk with samples (``time_unit``: "auto", or a decided :attr:`time_unit`). After the iteration,
     :meth:`summary` gives the :class:`HeadingLog` accounting without the arrays (``t`` and
     ``heading`` empty). Supports stamped NMEA and CSV/TSV with a time column.
     For NMEA without ``sentence``, the sentence is chosen from the first chunk.
@@ -28,7 +31,7 @@ class HeadingChunks:
 
     def __init__(self, path, *, format="auto", time_column=None, heading_column=None, unit="deg",
                  sentence=None, allow_missing_checksum=False, chunk_bytes=CHUNK_BYTES, date_column=None,
-                 time_format=None, decimal=".", talker=None):
+                 time_format=None, decimal=".", talker=None, time_unit="auto"):
         self.path = str(path)
         self._src = open_source(self.path)
         self.format = detect_format(self._src) if format == "auto" else format
@@ -47,6 +50,8 @@ class HeadingChunks:
         self._dropped = 0
         self.header_line = None
         self.t_start = self.t_end = None  # the first and last stamps passed on (s)
+        # numeric stamps' unit (stamps.numeric_time_unit), decided on the first samples unless given
+        self._unit = _UNDECIDED if time_unit == "auto" else time_unit
 
     def __iter__(self):
         if self.format == "nmea":
@@ -57,6 +62,21 @@ class HeadingChunks:
         if self.n == 0:
             rej, _ = self.tally.result()
             raise InputError(self.path, f"no valid sample (rejected: {rej or 'none'})")
+
+    @property
+    def time_unit(self):
+        """The numeric stamps' :class:`.stamps.TimeUnit` (None: seconds, or stamps that are not
+        numbers; "auto" while undecided): pass it to the reader of the next part of the same log."""
+        return "auto" if self._unit is _UNDECIDED else self._unit
+
+    def _seconds(self, t, numeric: bool, name=None):
+        """t in POSIX seconds: the unit of numeric stamps is decided on the first chunk with
+        samples (:func:`.stamps.numeric_time_unit`) and kept for the later chunks."""
+        if self._unit is _UNDECIDED:
+            if numeric and not np.isfinite(t).any():
+                return t
+            self._unit = numeric_time_unit(t, name, self.path) if numeric else None
+        return self._unit.to_seconds(t) if self._unit is not None else t
 
     def _emit(self, t, h, ln, prev_max):
         keep, prev_max = _order_repair(t, ln, self.tally, prev_max)
@@ -99,7 +119,8 @@ class HeadingChunks:
                 raise InputError(self.path, "chunked reading needs time stamps on the lines")
             nan = np.isnan(t)
             self.tally.add(Reason.MISSING_TIME, ln[nan])
-            t, h, prev_max = self._emit(t[~nan], h[~nan], ln[~nan], prev_max)
+            decimal = acc.n_iso == 0 and (scan.form is None or scan.form.name == "epoch")
+            t, h, prev_max = self._emit(self._seconds(t[~nan], decimal), h[~nan], ln[~nan], prev_max)
             if t.size:
                 yield t, h
         if self.lines == 0:
@@ -149,9 +170,10 @@ class HeadingChunks:
                 self.lines += nlines
             if dname is False:
                 dname = pair_date_column(df, names, tname, self.kw["date_column"], self.path)
-            t, h, keep, _ = table_rows(df, lineno, tname, hname, self.kw["unit"], self.tally, date_name=dname,
-                                       time_format=self.kw["time_format"], path=self.path)
-            t, h, prev_max = self._emit(t[keep], h[keep], lineno[keep], prev_max)
+            t, h, keep, basis = table_rows(df, lineno, tname, hname, self.kw["unit"], self.tally, date_name=dname,
+                                           time_format=self.kw["time_format"], path=self.path)
+            t = self._seconds(t[keep], basis == "seconds", tname)
+            t, h, prev_max = self._emit(t, h[keep], lineno[keep], prev_max)
             if t.size:
                 yield t, h
 
@@ -160,6 +182,7 @@ class HeadingChunks:
         return HeadingLog(path=self.path, t=np.zeros(0), heading=np.zeros(0), format=self.format,
                           source=self.source, lines=self.lines, rejected=rej, first_bad=first,
                           skipped=_clean_counts(self.skipped), address=self.address, time_basis="stream",
+                          stamp_form=getattr(self._unit, "name", None),
                           header_line=self.header_line, **self._src.describe())
 
 
@@ -168,6 +191,9 @@ class HeadingChunks:
         ``n`` and ``used`` (as a log's), ``t_start`` and ``t_end``; ``median_period_s`` stays None
         (the steps are not kept)."""
         return dict(self.summary().to_dict(), n=self.n, used=self.n, t_start=self.t_start, t_end=self.t_end)
+
+
+_UNDECIDED = object()
 
 
 def iter_heading_chunks(path, **kw) -> HeadingChunks:

@@ -12,6 +12,7 @@ from ..angles import to_deg, unit_factor, wrap180
 from ..errors import InputError
 from ._source import TRANSFORMS, detect_format
 from ._tally import Code, _check_repair, _clean_counts, _order_repair
+from .stamps import in_seconds
 from .table import TIME_NAMES, column_values, pick_column, read_table
 
 __all__ = ["DifferenceLog", "read_difference"]
@@ -160,7 +161,7 @@ def read_difference(path, *, column=None, time_column=None, unit=None, format="a
     reason[(reason == 0) & np.isinf(x)] = Code.OUT_OF_RANGE
     t = None
     if tname is not None:
-        t, tok, _, _ = column_values(df, tname, "time")
+        t, tok, _, basis = column_values(df, tname, "time")
         reason[(reason == 0) & ~tok] = Code.BAD_TIME
     tally = tab.tally
     tally.add_codes(reason, lineno)
@@ -171,6 +172,7 @@ def read_difference(path, *, column=None, time_column=None, unit=None, format="a
         k2, _ = _order_repair(t, lineno[keep], tally)
         _check_repair(path, t.size, int((~k2).sum()), tally)
         t, x = t[k2], x[k2]
+        t, _ = in_seconds(t, basis, tname, path)  # (numeric stamps in epoch ms, datenum, ...)
     if x.size == 0:
         rej, _ = tally.result()
         raise InputError(path, f"no valid sample in column {xname!r} (rejected: {rej or 'none'})")

@@ -8,6 +8,7 @@ import numpy as np
 from ..errors import InputError
 from ._tally import Reason, _clean_counts
 from .navigation import NavigationSeries
+from .stamps import in_seconds
 from .table import TIME_NAMES, column_values, pair_date_column, pick_column, read_table
 
 __all__ = ["read_navigation_table"]
@@ -56,7 +57,7 @@ def read_navigation_table(path, *, time_column, date_column=None, lat_column=Non
     if tname is None:
         raise InputError(path, "navigation table needs a time column")
     dname = pair_date_column(df, names, tname, date_column, path)
-    t, tok, tempty, _ = column_values(df, tname, "time", date_name=dname, time_format=time_format, path=path)
+    t, tok, tempty, basis = column_values(df, tname, "time", date_name=dname, time_format=time_format, path=path)
     tally = tab.tally
     tally.add(Reason.MISSING_TIME, lineno[tempty])
     tally.add(Reason.BAD_TIME, lineno[~tok & ~tempty])
@@ -94,5 +95,6 @@ def read_navigation_table(path, *, time_column, date_column=None, lat_column=Non
         sources[q] = str(name)
     rej, _ = tally.result()
     rejected.update(rej)
-    return NavigationSeries(t=np.ascontiguousarray(t[good]), sources=sources, lines={"table": int(rows.size)},
+    t, _ = in_seconds(t[good], basis, tname, path)  # (numeric stamps in epoch ms, datenum, ...)
+    return NavigationSeries(t=np.ascontiguousarray(t), sources=sources, lines={"table": int(rows.size)},
                             rejected=_clean_counts(rejected), path=path, **out)

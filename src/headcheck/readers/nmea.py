@@ -38,7 +38,7 @@ from ._slab import Slab
 from ._tally import Code, Reason, Tally, invalid_mode, _clean_counts, _ln_concat, _repair_order
 from .navigation import NavParts, build_navigation, nav_type, parse_navigation, sentence_clock
 from .nmea_fixed import HEADING_TYPES, KeyAcc, key_kind, nmea_fast, shift_lines
-from .stamps import StampForm, detect_stamp_form, split_prefix, stamp_bounds
+from .stamps import StampForm, detect_stamp_form, numeric_time_unit, split_prefix, stamp_bounds
 
 __all__ = ["read_nmea", "nmea_chunk", "choose_key", "NmeaScan", "skipped_by_reason", "CONTINUATION"]
 
@@ -866,11 +866,17 @@ def _read_nmea_body(path, *, sentence, talker, allow_missing_checksum, start_tim
     if t.size == 0:
         rej, _ = tally.result()
         raise InputError(path, f"no valid {key} sample (rejected: {rej or 'none'})")
+    # decimal logger stamps in another unit than seconds (epoch ms, us, ns): the navigation too
+    tu = numeric_time_unit(t, None, path) if stamped_file and basis.split("+")[0] == "epoch" else None
+    if tu is not None:
+        t, basis = tu.to_seconds(t), basis.replace("epoch", tu.name, 1)
     nav = None
     if navigation:
-        nav = _build_nav(path, ctx, stamped_file, use_rec, start_time)
+        nav = _build_nav(path, ctx, stamped_file, use_rec, start_time, tu)
     rej, first = tally.result()
     form = ctx.form.name if (stamped_file and ctx.form is not None) else None
+    if tu is not None:
+        form = tu.name
     return HeadingLog(path=path, t=t, heading=_wrap360(h, inplace=True), format="nmea", source=acc.kind,
                       lines=lines, rejected=rej, first_bad=first, skipped=_clean_counts(skipped),
                       address=key, time_basis=basis, stamp_form=form, navigation=nav)
@@ -925,14 +931,15 @@ def _raw_times(path, h, ln, acc: KeyAcc, key, tally, ctx: NmeaScan, start_time, 
     return t, h, ln, basis
 
 
-def _build_nav(path, ctx: NmeaScan, stamped_file: bool, use_rec: bool, start_time):
+def _build_nav(path, ctx: NmeaScan, stamped_file: bool, use_rec: bool, start_time, unit=None):
+    """The navigation series read beside the headings; ``unit``: the stamps' unit when not seconds
+    (:func:`.stamps.numeric_time_unit` of the headings' stamps)."""
     if ctx.nav is None or not ctx.nav.parts:
         return None
     if stamped_file:
         def time_of(key, ln, t_stamp, parsed):
-            if use_rec:
-                return np.where(parsed["own_stamp"], t_stamp, parsed["t_rec"])
-            return t_stamp
+            t = np.where(parsed["own_stamp"], t_stamp, parsed["t_rec"]) if use_rec else t_stamp
+            return unit.to_seconds(t) if unit is not None else t
     else:
         CL, CT = _clock_table(ctx, start_time, path)
         fin = np.isfinite(CT)

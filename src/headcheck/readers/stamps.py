@@ -51,7 +51,7 @@ from ..errors import InputError
 from ._bytes import _col, _days_from_civil, _POW10, parse_decimal, parse_iso
 
 __all__ = ["StampForm", "detect_stamp_form", "stamp_bounds", "split_prefix", "parse_stamp_text",
-           "civil_seconds", "fixed_stamp_layout", "MAX_PREFIX"]
+           "civil_seconds", "fixed_stamp_layout", "MAX_PREFIX", "TimeUnit", "numeric_time_unit", "in_seconds"]
 
 #: Longest line prefix (bytes before ``$``) searched for a stamp.
 MAX_PREFIX = 96
@@ -422,3 +422,114 @@ def split_prefix(prefix: bytes):
     if not lead:
         return None
     return lead[0][0], lead[-1][1]
+
+
+# --------------------------------------------------------------------------- numeric stamps' unit
+
+@dataclass(frozen=True, repr=False)
+class TimeUnit:
+    """A unit of numeric stamps other than POSIX seconds: ``seconds = (v - shift) * mul / div``.
+
+    ``name`` is the form the logs report (``stamp_form`` and ``time_basis``)."""
+
+    name: str
+    shift: float = 0.0
+    mul: float = 1.0
+    div: float = 1.0
+
+    def to_seconds(self, v) -> np.ndarray:
+        """The stamps v (array) in POSIX seconds, as a new float64 array (exact division for
+        the sub-second units: ms 1717200000123 -> 1717200000.123 correctly rounded)."""
+        out = np.subtract(v, self.shift, dtype=np.float64) if self.shift else np.array(v, dtype=np.float64)
+        if self.mul != 1.0:
+            out *= self.mul
+        if self.div != 1.0:
+            out /= self.div
+        return out
+
+    def __repr__(self) -> str:
+        return f"TimeUnit({self.name!r})"
+
+
+EPOCH_MS = TimeUnit("epoch_ms", div=1e3)
+EPOCH_US = TimeUnit("epoch_us", div=1e6)
+EPOCH_NS = TimeUnit("epoch_ns", div=1e9)
+#: MATLAB datenum (days since 0000-01-00; 719529 is 1970-01-01) and Excel's serial date (days
+#: since 1899-12-30; 25569 is 1970-01-01).
+DATENUM = TimeUnit("datenum", shift=719529.0, mul=86400.0)
+EXCEL = TimeUnit("excel", shift=25569.0, mul=86400.0)
+
+#: Name words of a time column that state its unit (``time_ms``, ``t_us``, ``epoch_ns``, ``millis``).
+UNIT_WORDS = {"ms": EPOCH_MS, "msec": EPOCH_MS, "millis": EPOCH_MS, "milliseconds": EPOCH_MS,
+              "us": EPOCH_US, "usec": EPOCH_US, "micros": EPOCH_US, "microseconds": EPOCH_US,
+              "ns": EPOCH_NS, "nsec": EPOCH_NS, "nanos": EPOCH_NS, "nanoseconds": EPOCH_NS}
+#: POSIX seconds of the years 1970 .. 2100: where an epoch stamp in seconds lies.
+EPOCH_SPAN_S = (0.0, 4.1e9)
+#: Numeric stamps of this size or more are not seconds (1e11 s is 3170 years): sub-second units
+#: of the epoch by their size (ns from 1e17, us from 1e14, ms from 1e11).
+SUBSECOND_SIZES = ((1e17, EPOCH_NS), (1e14, EPOCH_US), (1e11, EPOCH_MS))
+#: A median step below this many "seconds" (5 kHz) is not a heading log's: with values in the span
+#: of a day count of 1970 .. 2100 the stamps are days (MATLAB datenum, Excel serial date).
+DAY_STEP_MAX = 2e-4
+DAY_SPANS = ((DATENUM, (719529.0, 767011.0)), (EXCEL, (25569.0, 73051.0)))
+
+
+def _name_unit(name) -> TimeUnit | None:
+    words = re.split(r"[^a-z0-9]+", str(name).lower()) if name is not None else []
+    return next((UNIT_WORDS[w] for w in words if w in UNIT_WORDS), None)
+
+
+def numeric_time_unit(t, name=None, path=None) -> TimeUnit | None:
+    """The unit of numeric stamps t (in order; NaN ignored) when it is not POSIX seconds, else
+    None: the time column's ``name`` when a word of it states one (``time_ms``); else their size
+    (a median of 1e11 or more: epoch ms, us or ns, whichever puts it in 1970 .. 2100); else days
+    (MATLAB datenum, Excel serial date) when they lie in a day count's span of 1970 .. 2100 and
+    step by less than :data:`DAY_STEP_MAX`. Stamps of 1e11 or more that fit no unit are refused
+    (InputError naming ``path``).
+
+    Examples
+    --------
+    >>> numeric_time_unit(np.array([1717200000123.0, 1717200000223.0]))
+    TimeUnit('epoch_ms')
+    >>> numeric_time_unit(np.array([1717200000.1, 1717200000.2])) is None
+    True
+    >>> numeric_time_unit(np.array([739404.0, 739404.0 + 1 / 864000])).to_seconds([739404.0])
+    array([1.7172e+09])
+    """
+    t = np.asarray(t, dtype=np.float64)
+    if t.size == 0:
+        return None
+    k = max(1, t.size // 2048)
+    sample = t[::k]
+    sample = sample[np.isfinite(sample)]
+    if sample.size == 0:
+        return None
+    mid = float(np.median(sample))
+    named = _name_unit(name)
+    if named is not None:
+        return named
+    if abs(mid) >= SUBSECOND_SIZES[-1][0]:
+        for size, unit in SUBSECOND_SIZES:
+            if abs(mid) >= size and EPOCH_SPAN_S[0] <= mid / unit.div <= EPOCH_SPAN_S[1]:
+                return unit
+        raise InputError(path, f"time stamps of about {mid:.4g}: neither POSIX seconds nor ms, us or ns since "
+                         "1970 (give the time column in seconds)")
+    if t.size >= 2:
+        i = np.arange(0, t.size - 1, k)
+        steps = t[i + 1] - t[i]
+        steps = steps[steps > 0]  # (False for NaN)
+        if steps.size and float(np.median(steps)) < DAY_STEP_MAX:
+            for unit, (lo, hi) in DAY_SPANS:
+                if lo <= mid <= hi:
+                    return unit
+    return None
+
+
+def in_seconds(t, basis: str, name=None, path=None) -> tuple[np.ndarray, str]:
+    """``(t, basis)`` with numeric stamps (``basis`` "seconds" or "epoch") in POSIX seconds: the
+    readers' one place for :func:`numeric_time_unit`; the basis becomes the unit's name
+    (``epoch_ms``, ``datenum``, ...). Other bases are returned as they are."""
+    if basis not in ("seconds", "epoch") or t is None:
+        return t, basis
+    tu = numeric_time_unit(t, name, path)
+    return (t, basis) if tu is None else (tu.to_seconds(t), tu.name)

@@ -19,6 +19,7 @@ from . import _pool
 from ._log import HeadingLog
 from ._source import HEAD_BYTES, Source, _open_fd, open_source, pread_into
 from ._tally import Code, LineRange, Reason, Tally, _clean_counts, _repair_order
+from .stamps import in_seconds
 from .parquet import read_parquet_frame
 
 __all__ = ["read_table_heading", "read_table_headings", "choose_columns"]
@@ -825,6 +826,7 @@ def _table_log(path, tab: TableData, format, time_column, date_column, heading_c
     if t.size == 0:
         rej, _ = tally.result()
         raise InputError(path, f"no valid sample in column {hname!r} (rejected: {rej or 'none'})")
+    t, basis = in_seconds(t, basis, tname, path)  # numeric stamps in another unit (epoch ms, datenum, ...)
     rej, first = tally.result()
     return HeadingLog(path=path, t=np.ascontiguousarray(t, dtype=np.float64), heading=_wrap360(h),
                       format=format, source=str(hname), lines=int(tab.lines), rejected=rej,
