@@ -588,3 +588,28 @@ def test_epoch_ms_logger_stamps_are_seconds_for_headings_and_navigation(tmp_path
     ch = HeadingChunks(p, chunk_bytes=2048)
     np.testing.assert_array_equal(np.concatenate([t for t, _ in ch]), want_t)
     assert ch.summary().stamp_form == "epoch_ms"
+
+
+def test_time_of_day_logger_stamps_across_midnight(tmp_path, monkeypatch):
+    """``23:59:58.100 $INHDT,...`` then ``00:00:00.100``: dated on start_time's day with the
+    day after midnight added, for the headings and the GGA navigation; the general scan and the
+    chunked reader agree (expected from datetime)."""
+    from headcheck.readers import HeadingChunks
+
+    t0 = dt.datetime(2024, 6, 1, 23, 59, 0, tzinfo=dt.timezone.utc)
+    rows, want_t = [], []
+    for i in range(1200):
+        d = t0 + dt.timedelta(milliseconds=100 * i)
+        stamp = f"{d:%H:%M:%S}.{d.microsecond // 1000:03d}"
+        rows.append(f"{stamp} {sen(f'INHDT,{(10 + 0.01 * i) % 360:.2f},T')}")
+        if i % 10 == 0:
+            rows.append(f"{stamp} {gga(d.hour * 3600 + d.minute * 60 + d.second + d.microsecond / 1e6)}")
+        want_t.append(d.timestamp())
+    p = write(tmp_path, "tod.nmea", rows)
+    log = read_nmea(p, navigation=True, start_time="2024-06-01T23:00:00Z")
+    assert log.stamp_form == "time-of-day" and log.n == 1200 and log.rejected == {} and accounted(log)
+    np.testing.assert_allclose(log.t, want_t, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(log.navigation.t, want_t[::10], rtol=0, atol=1e-6)
+    assert_same_log(log, read_general(p, monkeypatch, navigation=True, start_time="2024-06-01T23:00:00Z"))
+    ch = HeadingChunks(p, chunk_bytes=4096, start_time="2024-06-01T23:00:00Z")
+    np.testing.assert_array_equal(np.concatenate([t for t, _ in ch]), log.t)

@@ -428,3 +428,22 @@ def test_numeric_stamps_in_other_units_are_seconds(tmp_path, form):
     lp = read_heading(pq)
     assert lp.stamp_form == unit
     np.testing.assert_array_equal(lp.t, log.t)
+
+
+@pytest.mark.parametrize("start", [None, "2024-09-16T23:00:00Z"])
+def test_time_of_day_stamps_across_midnight(tmp_path, start):
+    """``hh:mm:ss.sss`` without a date, across midnight: dated on start_time's day (else
+    1970-01-01), the day after midnight added; chunked reading agrees; expected from datetime."""
+    t0 = dt.datetime(2024, 9, 16, 23, 59, 30, tzinfo=dt.timezone.utc)
+    ts = [t0 + dt.timedelta(milliseconds=250 * i) for i in range(N)]  # to 00:00:44.75
+    (h,) = headings()
+    p = tmp_path / "tod.csv"
+    p.write_text("utc,heading\n" + "".join(f"{t:%H:%M:%S}.{t.microsecond // 1000:03d},{v:.2f}\n" for t, v in zip(ts, h)))
+    kw = {"start_time": start} if start else {}
+    log = read_heading(p, **kw)
+    day = dt.datetime(2024, 9, 16, tzinfo=dt.timezone.utc) if start else dt.datetime(1970, 1, 1, tzinfo=dt.timezone.utc)
+    want = [(day + (t - t0.replace(hour=0, minute=0, second=0))).timestamp() for t in ts]
+    assert log.stamp_form == "time-of-day" and log.n == N and accounted(log) and log.rejected == {}
+    np.testing.assert_allclose(log.t, want, rtol=0, atol=1e-6)
+    ch = HeadingChunks(p, chunk_bytes=1024, **kw)
+    np.testing.assert_array_equal(np.concatenate([a for a, _ in ch]), log.t)

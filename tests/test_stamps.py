@@ -136,8 +136,8 @@ def test_unknown_stamp_and_bad_formats():
         detect_stamp_form("", time_format="%H:%M:%S.%f %Y-%m-%d")
     with pytest.raises(InputError, match="unsupported code %b"):
         detect_stamp_form("", time_format="%d %b %Y %H:%M")
-    with pytest.raises(InputError, match="needs a date"):
-        detect_stamp_form("", time_format="%H:%M:%S")
+    with pytest.raises(InputError, match="needs %H %M and a whole date"):
+        detect_stamp_form("", time_format="%d %H:%M:%S")  # a day without month and year
     with pytest.raises(InputError, match="year must be"):
         detect_stamp_form("340:00:00:01.0", year="2018")
 
@@ -262,3 +262,33 @@ def test_time_unit_to_seconds_against_the_stdlib():
         dt.datetime(2024, 6, 1, tzinfo=UTC)
     assert dt.datetime.fromtimestamp(float(_st.EXCEL.to_seconds([45444.0])[0]), UTC) == \
         dt.datetime(2024, 6, 1, tzinfo=UTC)
+
+
+# --------------------------------------------------------------------------- times of day
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(0.001, 43000.0), min_size=1, max_size=60), st.floats(-39000.0, 39000.0),
+       st.lists(st.integers(0, 60), max_size=4))
+def test_time_of_day_dating_property(steps, lead, cuts):
+    """True stamps t (steps under 12 h, across several midnights); their times of day t mod 86400
+    dated by TimeOfDay, given a start_time within 11 h of t[0], are t again, bit for bit, also
+    when fed in parts (the chunks of one log)."""
+    from headcheck.readers.stamps import TimeOfDay
+
+    t = np.round(1717200000.0 + np.cumsum(steps), 3)
+    tod = np.mod(t, 86400.0)
+    np.testing.assert_array_equal(TimeOfDay(float(t[0]) + lead).dated(tod), t)
+    d = TimeOfDay(float(t[0]) + lead)
+    parts = np.split(tod, sorted(set(min(c, tod.size) for c in cuts)))
+    np.testing.assert_array_equal(np.concatenate([d.dated(p) for p in parts]), t)
+
+
+def test_time_of_day_stamps_are_detected_and_need_no_date():
+    f = detect_stamp_form("23:59:59.875")
+    assert f.name == "time-of-day" and f.time_of_day
+    assert parse_stamp_text("23:59:59.875", f) == 86399.875 and np.isnan(parse_stamp_text("24:00:00", f))
+    g = detect_stamp_form("", time_format="%H%M%S")
+    assert g.name == "time-of-day:%H%M%S" and parse_stamp_text("012345", g) == 5025.0
+    assert not detect_stamp_form("2024-06-01 00:00:00").time_of_day
+    with pytest.raises(InputError, match="whole date"):
+        detect_stamp_form("", time_format="%m/%d %H:%M")  # a date without a year

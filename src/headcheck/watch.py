@@ -300,6 +300,7 @@ class LineParser:
         self.last_t = -math.inf
         self.first_t: float | None = None
         self.time_unit = "auto"  # the numeric stamps' unit, kept from the first batch with samples
+        self.time_of_day = None  # the dating of stamps that are times of day, kept across batches
 
     def feed(self, data: bytes) -> None:
         if data:
@@ -332,6 +333,7 @@ class LineParser:
         if self.format == "nmea" and self.address and "sentence" not in self.kw:
             kw["sentence"] = self.address
         kw["time_unit"] = self.time_unit  # (decided by the first batch with samples)
+        kw["time_of_day"] = self.time_of_day  # (times of day dated across batches)
         try:
             rd = HeadingChunks(self.path, chunk_bytes=max(READ_BYTES, 1 << 20), **kw)
         except TypeError as err:
@@ -346,7 +348,7 @@ class LineParser:
             # reader refused before reaching the end of the batch is a real error
             if ts or "need" in str(err.problem):
                 raise InputError(self.name, err.problem, err.line) from None
-        self.time_unit = rd.time_unit
+        self.time_unit, self.time_of_day = rd.time_unit, rd.time_of_day
         s = rd.summary()
         n_lines = data.count(b"\n") + (0 if data.endswith(b"\n") else 1)
         if self.format == "csv" and self.header is None:

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from ._bytes import CHUNK_BYTES, _iter_file_chunks, _wrap360
+from ._bytes import CHUNK_BYTES, _iter_file_chunks, _to_seconds, _wrap360
 from ._log import HeadingLog
 from ._source import detect_format, open_source
 from ._tally import Reason, Tally, _check_repair, _clean_counts, _ln_concat, _order_repair
 from .nmea import NmeaScan, choose_key, nmea_chunk
 from .nmea_fixed import KeyAcc
-from .stamps import numeric_time_unit
+from .stamps import TimeOfDay, numeric_time_unit
 from .table import choose_columns, csv_head, fixed_csv_rows, pair_date_column, table_lines, table_rows
 
 __all__ = ["HeadingChunks", "iter_heading_chunks"]
@@ -23,7 +23,9 @@ class HeadingChunks:
     Memory is bounded by ``chunk_bytes`` (plus one chunk of output). Time order is repaired
     across chunk boundaries exactly as :func:`read_heading` does. Numeric stamps in another unit
     than seconds (epoch ms, MATLAB datenum, ...) are converted as the whole-file readers do, the unit
-    decided on the first chunk with samples (``time_unit``: "auto", or a decided :attr:`time_unit`). After the iteration,
+    decided on the first chunk with samples (``time_unit``: "auto", or a decided :attr:`time_unit`).
+    Stamps that are times of day are dated by :attr:`time_of_day` (a :class:`.stamps.TimeOfDay`
+    from ``start_time``, or one passed on from the reader of the previous part of the log). After the iteration,
     :meth:`summary` gives the :class:`HeadingLog` accounting without the arrays (``t`` and
     ``heading`` empty). Supports stamped NMEA and CSV/TSV with a time column.
     For NMEA without ``sentence``, the sentence is chosen from the first chunk.
@@ -31,7 +33,7 @@ class HeadingChunks:
 
     def __init__(self, path, *, format="auto", time_column=None, heading_column=None, unit="deg",
                  sentence=None, allow_missing_checksum=False, chunk_bytes=CHUNK_BYTES, date_column=None,
-                 time_format=None, decimal=".", talker=None, time_unit="auto"):
+                 time_format=None, decimal=".", talker=None, time_unit="auto", start_time=None, time_of_day=None):
         self.path = str(path)
         self._src = open_source(self.path)
         self.format = detect_format(self._src) if format == "auto" else format
@@ -52,6 +54,10 @@ class HeadingChunks:
         self.t_start = self.t_end = None  # the first and last stamps passed on (s)
         # numeric stamps' unit (stamps.numeric_time_unit), decided on the first samples unless given
         self._unit = _UNDECIDED if time_unit == "auto" else time_unit
+        # stamps that are times of day: dated across chunks (start_time's day), or by the dating
+        # of the previous part of the same log (``time_of_day``: a TimeOfDay, shared)
+        self.time_of_day = time_of_day if time_of_day is not None else \
+            TimeOfDay(None if start_time is None else _to_seconds(start_time, self.path))
 
     def __iter__(self):
         if self.format == "nmea":
@@ -120,7 +126,10 @@ class HeadingChunks:
             nan = np.isnan(t)
             self.tally.add(Reason.MISSING_TIME, ln[nan])
             decimal = acc.n_iso == 0 and (scan.form is None or scan.form.name == "epoch")
-            t, h, prev_max = self._emit(self._seconds(t[~nan], decimal), h[~nan], ln[~nan], prev_max)
+            t = self._seconds(t[~nan], decimal)
+            if scan.form is not None and scan.form.time_of_day:
+                t = self.time_of_day.dated(t)
+            t, h, prev_max = self._emit(t, h[~nan], ln[~nan], prev_max)
             if t.size:
                 yield t, h
         if self.lines == 0:
@@ -173,6 +182,8 @@ class HeadingChunks:
             t, h, keep, basis = table_rows(df, lineno, tname, hname, self.kw["unit"], self.tally, date_name=dname,
                                            time_format=self.kw["time_format"], path=self.path)
             t = self._seconds(t[keep], basis == "seconds", tname)
+            if basis.startswith("time-of-day"):
+                t = self.time_of_day.dated(t)
             t, h, prev_max = self._emit(t, h[keep], lineno[keep], prev_max)
             if t.size:
                 yield t, h

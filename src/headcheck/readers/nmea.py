@@ -38,7 +38,7 @@ from ._slab import Slab
 from ._tally import Code, Reason, Tally, invalid_mode, _clean_counts, _ln_concat, _repair_order
 from .navigation import NavParts, build_navigation, nav_type, parse_navigation, sentence_clock
 from .nmea_fixed import HEADING_TYPES, KeyAcc, key_kind, nmea_fast, shift_lines
-from .stamps import StampForm, detect_stamp_form, numeric_time_unit, split_prefix, stamp_bounds
+from .stamps import StampForm, TimeOfDay, detect_stamp_form, numeric_time_unit, split_prefix, stamp_bounds
 
 __all__ = ["read_nmea", "nmea_chunk", "choose_key", "NmeaScan", "skipped_by_reason", "CONTINUATION"]
 
@@ -837,6 +837,12 @@ def _read_nmea_body(path, *, sentence, talker, allow_missing_checksum, start_tim
                                  f"give magnetic_variation_deg (degrees, east positive)", line=first)
             h = h + np.where(novar, float(magnetic_variation_deg), 0.0)  # true = magnetic + variation
         h = np.mod(h, 360.0)
+    tod = stamped_file and ctx.form is not None and ctx.form.time_of_day
+    if tod:  # logger stamps that are times of day: dated (start_time's day), midnights passed added
+        start = None if start_time is None else _to_seconds(start_time, path)
+        t = TimeOfDay(start).dated(t)
+        if rt is not None:
+            rt = TimeOfDay(start).dated(rt)
     n_rec = 0
     legacy = ctx.form is None or ctx.form.name in ("iso8601", "epoch")
     if stamped_file and t.size and t[0] > -np.inf and bool(np.all(t[1:] > t[:-1])):
@@ -872,7 +878,7 @@ def _read_nmea_body(path, *, sentence, talker, allow_missing_checksum, start_tim
         t, basis = tu.to_seconds(t), basis.replace("epoch", tu.name, 1)
     nav = None
     if navigation:
-        nav = _build_nav(path, ctx, stamped_file, use_rec, start_time, tu)
+        nav = _build_nav(path, ctx, stamped_file, use_rec, start_time, tu, tod)
     rej, first = tally.result()
     form = ctx.form.name if (stamped_file and ctx.form is not None) else None
     if tu is not None:
@@ -931,14 +937,19 @@ def _raw_times(path, h, ln, acc: KeyAcc, key, tally, ctx: NmeaScan, start_time, 
     return t, h, ln, basis
 
 
-def _build_nav(path, ctx: NmeaScan, stamped_file: bool, use_rec: bool, start_time, unit=None):
+def _build_nav(path, ctx: NmeaScan, stamped_file: bool, use_rec: bool, start_time, unit=None, tod=False):
     """The navigation series read beside the headings; ``unit``: the stamps' unit when not seconds
-    (:func:`.stamps.numeric_time_unit` of the headings' stamps)."""
+    (:func:`.stamps.numeric_time_unit` of the headings' stamps); ``tod``: the stamps are times of
+    day, dated as the headings' are."""
     if ctx.nav is None or not ctx.nav.parts:
         return None
     if stamped_file:
+        start = None if start_time is None or not tod else _to_seconds(start_time, path)
+
         def time_of(key, ln, t_stamp, parsed):
             t = np.where(parsed["own_stamp"], t_stamp, parsed["t_rec"]) if use_rec else t_stamp
+            if tod:
+                t = TimeOfDay(start).dated(t)
             return unit.to_seconds(t) if unit is not None else t
     else:
         CL, CT = _clock_table(ctx, start_time, path)

@@ -19,6 +19,9 @@ Forms (``StampForm.name``):
 ``doy``
     day of year: ``2018+340:00:00:01.234``, ``2018:340:00:00:01.234``, or ``340:00:00:01.234``
     with the year given as an option.
+``time-of-day``
+    ``20:00:00.063`` without a date: seconds of the day, dated by :class:`TimeOfDay` (the
+    ``start_time`` option's day, else 1970-01-01; each midnight passed adds a day).
 ``format:<codes>``
     an explicit ``time_format`` with strptime codes ``%Y %y %m %d %j %H %M %S %f %z %%`` (fixed
     widths: 4, 2, 2, 2, 3, 2, 2, 2; ``%f`` 1-9 digits and ``%z`` must come last), e.g.
@@ -41,6 +44,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 
@@ -51,7 +55,7 @@ from ..errors import InputError
 from ._bytes import _col, _days_from_civil, _POW10, parse_decimal, parse_iso
 
 __all__ = ["StampForm", "detect_stamp_form", "stamp_bounds", "split_prefix", "parse_stamp_text",
-           "civil_seconds", "fixed_stamp_layout", "MAX_PREFIX", "TimeUnit", "numeric_time_unit", "in_seconds"]
+           "civil_seconds", "fixed_stamp_layout", "MAX_PREFIX", "TimeUnit", "numeric_time_unit", "in_seconds", "TimeOfDay"]
 
 #: Longest line prefix (bytes before ``$``) searched for a stamp.
 MAX_PREFIX = 96
@@ -67,6 +71,7 @@ _MDAYS = np.array([0, 31, 29, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31])
 
 # one compiled item: (kind, offset, width, allowed bytes for a literal)
 _WIDTH = {"Y": 4, "y": 2, "m": 2, "d": 2, "j": 3, "H": 2, "M": 2, "S": 2}
+_DATE_CODES = frozenset("Yymdj")
 
 
 @dataclass(frozen=True, repr=False)
@@ -90,6 +95,12 @@ class StampForm:
         if self.name in ("iso8601", "epoch"):
             return _parse_iso_or_epoch(buf, s, e)
         return _parse_items(buf, s, e, self)
+
+    @property
+    def time_of_day(self) -> bool:
+        """True for a form without a date (``hh:mm:ss``): :meth:`parse` gives seconds of the day,
+        which :class:`TimeOfDay` dates."""
+        return self.name not in ("iso8601", "epoch") and not any(k in _DATE_CODES for k, *_ in self.items)
 
     def __repr__(self) -> str:
         return f"StampForm({self.name!r})" if self.year is None else f"StampForm({self.name!r}, year={self.year})"
@@ -154,9 +165,11 @@ def _compile(fmt: str, path=None) -> tuple[tuple, str, bool]:
             off += 1
             i += 1
     has_date = ("Y" in seen or "y" in seen) and (("m" in seen and "d" in seen) or "j" in seen)
-    if not ("H" in seen and "M" in seen) or not (has_date or "j" in seen):
+    no_date = not (seen & _DATE_CODES)  # a time of day (dated by the reader: start_time)
+    if not ("H" in seen and "M" in seen) or not (has_date or "j" in seen or no_date):
         raise InputError(path or "<time_format>",
-                         f"time_format {fmt!r} needs a date (%Y/%y with %m %d, or %j) and %H %M")
+                         f"time_format {fmt!r} needs %H %M and a whole date (%Y/%y with %m %d, or %j) "
+                         "or none (a time of day)")
     if frac == "none" and items and items[-1][0] == "S":
         frac = "optional"
     return tuple(items), frac, zone
@@ -164,6 +177,8 @@ def _compile(fmt: str, path=None) -> tuple[tuple, str, bool]:
 
 def _form_from_format(fmt: str, name: str, year=None, path=None) -> StampForm:
     items, frac, zone = _compile(fmt, path)
+    if name.startswith("format:") and not any(k in _DATE_CODES for k, *_ in items):
+        name = "time-of-day:" + fmt
     return StampForm(name=name, items=items, frac=frac, zone=zone, year=year)
 
 
@@ -244,6 +259,13 @@ def civil_seconds(vals: dict, frac_m, nf, tz, year, ok):
     dates and times clear ``ok`` (updated in place); returns ``(t, ok)``, t NaN where not ok.
     The arithmetic of :func:`headcheck.readers._bytes.parse_iso` (same float results)."""
     n = ok.size
+    if not any(k in vals for k in _DATE_CODES):  # a time of day: its seconds (dated by TimeOfDay)
+        hh, mi, ss = vals.get("H", 0), vals.get("M", 0), vals.get("S", 0)
+        ok &= (hh <= 23) & (mi <= 59) & (ss <= 59)
+        t = (hh * 3600 + mi * 60 + ss - tz).astype(np.float64) + frac_m / _POW10[np.minimum(nf, 22)]
+        t = np.broadcast_to(t, ok.shape).copy() if np.shape(t) != ok.shape else t
+        t[~ok] = np.nan
+        return t, ok
     if "Y" in vals:
         y = vals["Y"]
     elif "y" in vals:
@@ -323,6 +345,7 @@ _RE_YMD_SLASH = re.compile(r"^\d{4}/\d{2}/\d{2}[T ]\d{2}:\d{2}:\d{2}(\.\d+)?Z?$"
 _RE_DOY_Y = re.compile(r"^\d{4}([+:])\d{3}:\d{2}:\d{2}:\d{2}(\.\d+)?$")
 _RE_DOY = re.compile(r"^\d{3}:\d{2}:\d{2}:\d{2}(\.\d+)?$")
 _RE_EPOCH = re.compile(r"^[+-]?\d+(\.\d+)?$")
+_RE_TOD = re.compile(r"^\d{2}:\d{2}:\d{2}(\.\d+)?$")
 _RE_AMBIG = re.compile(r"^\d{1,2}[/.\-]\d{1,2}[/.\-]\d{2,4}")
 
 
@@ -367,6 +390,8 @@ def detect_stamp_form(sample: str | bytes, *, time_format: str | None = None, ye
         return _form_from_format("%j:%H:%M:%S", "doy", year, path)
     if _RE_EPOCH.match(txt):
         return StampForm("epoch")
+    if _RE_TOD.match(txt):
+        return _form_from_format("%H:%M:%S", "time-of-day", None, path)
     short = txt if len(txt) <= 40 else txt[:37] + "..."
     if _RE_AMBIG.match(txt):
         raise InputError(where, f"ambiguous date in stamp {short!r} (day/month or month/day?): "
@@ -474,6 +499,12 @@ DAY_STEP_MAX = 2e-4
 DAY_SPANS = ((DATENUM, (719529.0, 767011.0)), (EXCEL, (25569.0, 73051.0)))
 
 
+def _middle(v) -> float:
+    """The middle value of v (the upper of the two for an even count): a median for a rule's
+    threshold, without np.median's masked-array check (which imports numpy.ma)."""
+    return float(np.partition(v, v.size // 2)[v.size // 2])
+
+
 def _name_unit(name) -> TimeUnit | None:
     words = re.split(r"[^a-z0-9]+", str(name).lower()) if name is not None else []
     return next((UNIT_WORDS[w] for w in words if w in UNIT_WORDS), None)
@@ -504,7 +535,7 @@ def numeric_time_unit(t, name=None, path=None) -> TimeUnit | None:
     sample = sample[np.isfinite(sample)]
     if sample.size == 0:
         return None
-    mid = float(np.median(sample))
+    mid = _middle(sample)
     named = _name_unit(name)
     if named is not None:
         return named
@@ -518,7 +549,7 @@ def numeric_time_unit(t, name=None, path=None) -> TimeUnit | None:
         i = np.arange(0, t.size - 1, k)
         steps = t[i + 1] - t[i]
         steps = steps[steps > 0]  # (False for NaN)
-        if steps.size and float(np.median(steps)) < DAY_STEP_MAX:
+        if steps.size and _middle(steps) < DAY_STEP_MAX:
             for unit, (lo, hi) in DAY_SPANS:
                 if lo <= mid <= hi:
                     return unit
@@ -533,3 +564,47 @@ def in_seconds(t, basis: str, name=None, path=None) -> tuple[np.ndarray, str]:
         return t, basis
     tu = numeric_time_unit(t, name, path)
     return (t, basis) if tu is None else (tu.to_seconds(t), tu.name)
+
+
+# --------------------------------------------------------------------------- times of day
+
+#: A time of day that falls back by more than this (s) from the previous stamp has passed midnight.
+MIDNIGHT_DROP_S = 43200.0
+
+
+class TimeOfDay:
+    """Dates stamps that are times of day (seconds 0 .. 86400, :attr:`StampForm.time_of_day`),
+    call after call (chunks of one log): each fall of more than :data:`MIDNIGHT_DROP_S` from the
+    previous stamp passes midnight and adds a day; the first stamp's day is the one that puts it
+    nearest ``start_time`` (POSIX seconds), or 1970-01-01 without one. NaN stamps stay NaN and
+    are skipped by the comparison.
+
+    Examples
+    --------
+    >>> TimeOfDay().dated(np.array([86399.5, 0.5, 1.0]))
+    array([86399.5, 86400.5, 86401. ])
+    >>> TimeOfDay(1717286000.0).dated(np.array([86000.0]))  # 2024-06-01 23:53:20 UTC
+    array([1.717286e+09])
+    """
+
+    def __init__(self, start_time: float | None = None):
+        self.start_time = start_time
+        self.day0: float | None = None  # POSIX seconds of the first stamp's midnight
+        self.days = 0  # midnights passed
+        self.last = math.nan
+
+    def dated(self, tod) -> np.ndarray:
+        tod = np.asarray(tod, dtype=np.float64)
+        fin = np.flatnonzero(np.isfinite(tod))
+        if fin.size == 0:
+            return tod.copy()
+        v = tod[fin]
+        if self.day0 is None:
+            s = self.start_time
+            self.day0 = 0.0 if s is None else 86400.0 * math.floor((s - v[0] + MIDNIGHT_DROP_S) / 86400.0)
+        prev = np.concatenate([[self.last if math.isfinite(self.last) else v[0]], v[:-1]])
+        days = self.days + np.cumsum(v < prev - MIDNIGHT_DROP_S)
+        out = np.full(tod.shape, np.nan)
+        out[fin] = self.day0 + 86400.0 * days + v
+        self.days, self.last = int(days[-1]), float(v[-1])
+        return out

@@ -13,13 +13,13 @@ import numpy as np
 from .. import kernels
 from ..angles import to_deg, unit_factor
 from ..errors import InputError
-from ._bytes import (_POW10, _compact_lines, _lead_digits_value, _rate_times, _rows_match, _strip, _wrap360,
-                     parse_iso)
+from ._bytes import (_POW10, _compact_lines, _lead_digits_value, _rate_times, _rows_match, _strip, _to_seconds,
+                     _wrap360, parse_iso)
 from . import _pool
 from ._log import HeadingLog
 from ._source import HEAD_BYTES, Source, _open_fd, open_source, pread_into
 from ._tally import Code, LineRange, Reason, Tally, _clean_counts, _repair_order
-from .stamps import in_seconds
+from .stamps import TimeOfDay, in_seconds
 from .parquet import read_parquet_frame
 
 __all__ = ["read_table_heading", "read_table_headings", "choose_columns"]
@@ -822,6 +822,8 @@ def _table_log(path, tab: TableData, format, time_column, date_column, heading_c
     else:
         t, h, ln = t[keep], h[keep], lineno[keep]
     del keep
+    if basis.startswith("time-of-day"):  # dated (start_time's day), midnights passed added
+        t = TimeOfDay(None if start_time is None else _to_seconds(start_time, path)).dated(t)
     t, h = _repair_order(path, t, h, ln, tally)
     if t.size == 0:
         rej, _ = tally.result()
