@@ -447,3 +447,13 @@ def test_time_of_day_stamps_across_midnight(tmp_path, start):
     np.testing.assert_allclose(log.t, want, rtol=0, atol=1e-6)
     ch = HeadingChunks(p, chunk_bytes=1024, **kw)
     np.testing.assert_array_equal(np.concatenate([a for a, _ in ch]), log.t)
+
+
+def test_difference_series_with_time_of_day_across_midnight(tmp_path):
+    t0 = dt.datetime(2024, 6, 1, 23, 59, 0)
+    p = tmp_path / "dtod.csv"
+    p.write_text("utc,x_arcmin\n" + "".join(f"{t0 + dt.timedelta(seconds=0.5 * i):%H:%M:%S.%f},{i % 7}\n"
+                                            for i in range(400)))
+    d = read_difference(p)
+    assert d.x.size == 400 and d.rejected == {}
+    np.testing.assert_array_equal(np.diff(d.t), 0.5)  # the samples after midnight kept, in order

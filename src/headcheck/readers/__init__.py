@@ -60,7 +60,8 @@ from .table import read_table_heading, read_table_headings
 
 __all__ = [
     "CHUNK_BYTES", "FIRST_BAD", "HEADING_TYPES", "MAX_REPAIR_FRACTION", "DifferenceLog", "HeadingChunks",
-    "HeadingLog", "Reason", "Source", "TRANSFORMS", "Tally", "detect_format", "iter_heading_chunks", "parse_decimal", "parse_iso",
+    "HeadingLog", "Reason", "Source", "TRANSFORMS", "Tally", "detect_format", "iter_heading_chunks",
+    "parse_decimal", "parse_iso",
     "read_difference", "read_heading", "read_many", "read_navigation_table", "read_nmea", "read_table_heading",
     "read_table_headings",
 ]

@@ -24,10 +24,12 @@ class HeadingLog:
 
     Accounting: ``n + sum(rejected.values()) + sum(skipped.values()) == lines``. For a table,
     ``lines`` counts the lines after the header (``header_line``, 1-based; the title, comment
-    and blank lines above it are not counted). ``compression`` ("gzip", "bz2", "xz") and
+    and blank lines above it are not counted). ``compression`` ("gzip", "bz2", "xz"),
     ``encoding`` ("utf-8-sig", "utf-16-le", "utf-16-be") and ``line_endings`` ("CR": lines
-    ended by a carriage return alone) say what was undone to read the file (None: plain). ``talker`` (NMEA, e.g. "HE"; None for proprietary sentences) and
-    ``stamp_form`` (the logger stamp form) describe the source; ``navigation`` holds optional
+    ended by a carriage return alone) say what was undone to read the file (None: plain).
+    ``talker`` (NMEA, e.g. "HE"; None for proprietary sentences) and ``stamp_form`` (the
+    logger stamp form; ``epoch_ms``, ``datenum``, ... for numeric stamps read in another unit
+    than seconds, ``time-of-day`` for stamps without a date) describe the source; ``navigation`` holds optional
     navigation series read beside the heading (:class:`readers.navigation.NavigationSeries`).
     """
 

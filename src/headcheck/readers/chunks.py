@@ -25,8 +25,8 @@ class HeadingChunks:
     than seconds (epoch ms, MATLAB datenum, ...) are converted as the whole-file readers do, the unit
     decided on the first chunk with samples (``time_unit``: "auto", or a decided :attr:`time_unit`).
     Stamps that are times of day are dated by :attr:`time_of_day` (a :class:`.stamps.TimeOfDay`
-    from ``start_time``, or one passed on from the reader of the previous part of the log). After the iteration,
-    :meth:`summary` gives the :class:`HeadingLog` accounting without the arrays (``t`` and
+    from ``start_time``, or one passed on from the reader of the previous part of the log).
+    After the iteration, :meth:`summary` gives the :class:`HeadingLog` accounting without the arrays (``t`` and
     ``heading`` empty). Supports stamped NMEA and CSV/TSV with a time column.
     For NMEA without ``sentence``, the sentence is chosen from the first chunk.
     """
@@ -58,6 +58,7 @@ class HeadingChunks:
         # of the previous part of the same log (``time_of_day``: a TimeOfDay, shared)
         self.time_of_day = time_of_day if time_of_day is not None else \
             TimeOfDay(None if start_time is None else _to_seconds(start_time, self.path))
+        self._tod_seen = False
 
     def __iter__(self):
         if self.format == "nmea":
@@ -128,7 +129,7 @@ class HeadingChunks:
             decimal = acc.n_iso == 0 and (scan.form is None or scan.form.name == "epoch")
             t = self._seconds(t[~nan], decimal)
             if scan.form is not None and scan.form.time_of_day:
-                t = self.time_of_day.dated(t)
+                t, self._tod_seen = self.time_of_day.dated(t), True
             t, h, prev_max = self._emit(t, h[~nan], ln[~nan], prev_max)
             if t.size:
                 yield t, h
@@ -183,7 +184,7 @@ class HeadingChunks:
                                            time_format=self.kw["time_format"], path=self.path)
             t = self._seconds(t[keep], basis == "seconds", tname)
             if basis.startswith("time-of-day"):
-                t = self.time_of_day.dated(t)
+                t, self._tod_seen = self.time_of_day.dated(t), True
             t, h, prev_max = self._emit(t, h[keep], lineno[keep], prev_max)
             if t.size:
                 yield t, h
@@ -193,9 +194,9 @@ class HeadingChunks:
         return HeadingLog(path=self.path, t=np.zeros(0), heading=np.zeros(0), format=self.format,
                           source=self.source, lines=self.lines, rejected=rej, first_bad=first,
                           skipped=_clean_counts(self.skipped), address=self.address, time_basis="stream",
-                          stamp_form=getattr(self._unit, "name", None),
+                          stamp_form=getattr(self._unit, "name", None) or
+                          ("time-of-day" if self._tod_seen else None),
                           header_line=self.header_line, **self._src.describe())
-
 
     def to_dict(self) -> dict:
         """:meth:`HeadingLog.to_dict` of :meth:`summary`, with the samples this reader passed on:

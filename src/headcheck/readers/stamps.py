@@ -55,7 +55,8 @@ from ..errors import InputError
 from ._bytes import _col, _days_from_civil, _POW10, parse_decimal, parse_iso
 
 __all__ = ["StampForm", "detect_stamp_form", "stamp_bounds", "split_prefix", "parse_stamp_text",
-           "civil_seconds", "fixed_stamp_layout", "MAX_PREFIX", "TimeUnit", "numeric_time_unit", "in_seconds", "TimeOfDay"]
+           "civil_seconds", "fixed_stamp_layout", "MAX_PREFIX", "TimeUnit", "numeric_time_unit", "in_seconds",
+           "TimeOfDay"]
 
 #: Longest line prefix (bytes before ``$``) searched for a stamp.
 MAX_PREFIX = 96
@@ -535,10 +536,10 @@ def numeric_time_unit(t, name=None, path=None) -> TimeUnit | None:
     sample = sample[np.isfinite(sample)]
     if sample.size == 0:
         return None
-    mid = _middle(sample)
     named = _name_unit(name)
     if named is not None:
         return named
+    mid = _middle(sample)
     if abs(mid) >= SUBSECOND_SIZES[-1][0]:
         for size, unit in SUBSECOND_SIZES:
             if abs(mid) >= size and EPOCH_SPAN_S[0] <= mid / unit.div <= EPOCH_SPAN_S[1]:
@@ -557,9 +558,9 @@ def numeric_time_unit(t, name=None, path=None) -> TimeUnit | None:
 
 
 def in_seconds(t, basis: str, name=None, path=None) -> tuple[np.ndarray, str]:
-    """``(t, basis)`` with numeric stamps (``basis`` "seconds" or "epoch") in POSIX seconds: the
-    readers' one place for :func:`numeric_time_unit`; the basis becomes the unit's name
-    (``epoch_ms``, ``datenum``, ...). Other bases are returned as they are."""
+    """``(t, basis)`` with numeric stamps (``basis`` "seconds" or "epoch") in POSIX seconds, by
+    :func:`numeric_time_unit` of the whole column: the basis becomes the unit's name (``epoch_ms``,
+    ``datenum``, ...). Other bases are returned as they are."""
     if basis not in ("seconds", "epoch") or t is None:
         return t, basis
     tu = numeric_time_unit(t, name, path)
