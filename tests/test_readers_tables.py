@@ -457,3 +457,35 @@ def test_difference_series_with_time_of_day_across_midnight(tmp_path):
     d = read_difference(p)
     assert d.x.size == 400 and d.rejected == {}
     np.testing.assert_array_equal(np.diff(d.t), 0.5)  # the samples after midnight kept, in order
+
+
+@pytest.mark.parametrize("name, unit, scale", [("heading_rad", "rad", np.pi / 180), ("Heading [rad]", "rad", np.pi / 180),
+                                               ("hdg_mrad", "mrad", 1000 * np.pi / 180), ("gyro (arcmin)", "arcmin", 60.0),
+                                               ("Heading (°)", "deg", 1.0), ("Heading [deg]", "deg", 1.0),
+                                               ("gyro", "deg", 1.0)])
+def test_the_heading_columns_name_states_its_unit(tmp_path, name, unit, scale):
+    """A heading column named ``heading_rad`` or ``Heading [rad]`` is read in radians (today
+    degrees: 0.17 for 10 deg), in memory and chunk by chunk; the log says the unit; a unit
+    option that contradicts the name is refused."""
+    ts = stamps()
+    h = np.round(np.linspace(350.0, 359.0, N), 6)  # (in range in every unit: the name decides)
+    p = tmp_path / "u.csv"
+    p.write_text(f"time,{name}\n" + "".join(f"{t.timestamp():.3f},{float(v * scale)!r}\n" for t, v in zip(ts, h)),
+                 encoding="utf-8")
+    log = read_heading(p)
+    assert log.unit == unit and log.to_dict()["unit"] == unit and log.source == name and accounted(log)
+    np.testing.assert_allclose(log.heading, h, rtol=0, atol=1e-9)
+    ch = HeadingChunks(p, chunk_bytes=2048)
+    np.testing.assert_array_equal(np.concatenate([b for _, b in ch]), log.heading)
+    assert ch.summary().unit == unit
+    if unit != "deg":
+        with pytest.raises(InputError, match=f"states unit {unit}, but unit='arcsec' was given"):
+            read_heading(p, unit="arcsec")
+
+
+def test_a_difference_columns_bracketed_unit():
+    from headcheck.readers.table import unit_from_name
+
+    assert unit_from_name("x [arcmin]") == ("x", "arcmin") and unit_from_name("dx (mrad)") == ("dx", "mrad")
+    assert unit_from_name("x_arcsec") == ("x", "arcsec") and unit_from_name("x [m]") == ("x [m]", None)
+    assert unit_from_name("heading_deg") == ("heading", "deg") and unit_from_name("roll_rate") == ("roll_rate", None)

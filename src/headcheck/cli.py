@@ -491,6 +491,8 @@ def _source_line(role, s: dict) -> str:
         parts.append(f"talker {s['address']}")
     if s.get("time_basis"):
         parts.append(f"stamps {s['time_basis']}")
+    if s.get("unit") not in (None, "deg"):
+        parts.append(f"unit {s['unit']}")
     parts.append(f"lines {s.get('lines')}, used {s.get('used', s.get('n'))}")
     for k in ("rejected", "skipped"):
         if s.get(k):

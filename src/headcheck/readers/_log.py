@@ -52,6 +52,7 @@ class HeadingLog:
     stamp_form: str | None = None
     navigation: object | None = None
     time_columns: tuple = ()
+    unit: str = "deg"  # the unit the headings were read in (``heading`` is in degrees)
 
     @property
     def used(self) -> int:
@@ -94,6 +95,7 @@ class HeadingLog:
             "used": n,
             "talker": self.talker_id(),
             "stamp_form": self.stamp_form,
+            "unit": self.unit,
         }
         if self.time_columns:
             d["time_columns"] = list(self.time_columns)

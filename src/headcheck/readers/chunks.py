@@ -12,7 +12,8 @@ from ._tally import Reason, Tally, _check_repair, _clean_counts, _ln_concat, _or
 from .nmea import NmeaScan, choose_key, nmea_chunk
 from .nmea_fixed import KeyAcc
 from .stamps import TimeOfDay, numeric_time_unit
-from .table import choose_columns, csv_head, fixed_csv_rows, pair_date_column, table_lines, table_rows
+from .table import (choose_columns, csv_head, fixed_csv_rows, pair_date_column, stated_unit, table_lines,
+                    table_rows)
 
 __all__ = ["HeadingChunks", "iter_heading_chunks"]
 
@@ -31,7 +32,7 @@ class HeadingChunks:
     For NMEA without ``sentence``, the sentence is chosen from the first chunk.
     """
 
-    def __init__(self, path, *, format="auto", time_column=None, heading_column=None, unit="deg",
+    def __init__(self, path, *, format="auto", time_column=None, heading_column=None, unit=None,
                  sentence=None, allow_missing_checksum=False, chunk_bytes=CHUNK_BYTES, date_column=None,
                  time_format=None, decimal=".", talker=None, time_unit="auto", start_time=None, time_of_day=None):
         self.path = str(path)
@@ -51,6 +52,7 @@ class HeadingChunks:
         self.address = None
         self._dropped = 0
         self.header_line = None
+        self.unit = "deg"  # the headings' unit (a CSV column's name may state another: heading_rad)
         self.t_start = self.t_end = None  # the first and last stamps passed on (s)
         # numeric stamps' unit (stamps.numeric_time_unit), decided on the first samples unless given
         self._unit = _UNDECIDED if time_unit == "auto" else time_unit
@@ -148,6 +150,7 @@ class HeadingChunks:
         if hname is None or hname == tname:
             raise InputError(self.path, "no heading column")
         self.source = str(hname)
+        self.unit = stated_unit(self.path, hname, self.kw["unit"], "heading column")[0]
         self.header_line = skip + 1 if header else None
         prev_max = -np.inf
         drop = skip + (1 if header else 0)  # lines above the first counted one
@@ -180,7 +183,7 @@ class HeadingChunks:
                 self.lines += nlines
             if dname is False:
                 dname = pair_date_column(df, names, tname, self.kw["date_column"], self.path)
-            t, h, keep, basis = table_rows(df, lineno, tname, hname, self.kw["unit"], self.tally, date_name=dname,
+            t, h, keep, basis = table_rows(df, lineno, tname, hname, self.unit, self.tally, date_name=dname,
                                            time_format=self.kw["time_format"], path=self.path)
             t = self._seconds(t[keep], basis == "seconds", tname)
             if basis.startswith("time-of-day"):
@@ -196,7 +199,7 @@ class HeadingChunks:
                           skipped=_clean_counts(self.skipped), address=self.address, time_basis="stream",
                           stamp_form=getattr(self._unit, "name", None) or
                           ("time-of-day" if self._tod_seen else None),
-                          header_line=self.header_line, **self._src.describe())
+                          header_line=self.header_line, unit=self.unit, **self._src.describe())
 
     def to_dict(self) -> dict:
         """:meth:`HeadingLog.to_dict` of :meth:`summary`, with the samples this reader passed on:

@@ -13,7 +13,7 @@ from ..errors import InputError
 from ._source import TRANSFORMS, detect_format
 from ._tally import Code, _check_repair, _clean_counts, _order_repair
 from .stamps import TimeOfDay, in_seconds
-from .table import TIME_NAMES, column_values, pick_column, read_table
+from .table import TIME_NAMES, column_values, pick_column, read_table, stated_unit, unit_from_name
 
 __all__ = ["DifferenceLog", "read_difference"]
 
@@ -80,14 +80,8 @@ def _wrap180_exact(x):
     return x.copy() if inside.all() else np.where(inside, x, wrap180(x))
 
 
-def unit_suffix(name: str) -> str | None:
-    """The unit a column name states by its suffix (``x_arcmin`` -> "arcmin"), else None."""
-    base, sep, suf = str(name).rpartition("_")
-    return suf.lower() if sep and base and suf.lower() in UNITS else None
-
-
 def _base_name(name: str) -> str:
-    return str(name).rpartition("_")[0] if unit_suffix(name) else str(name)
+    return unit_from_name(name)[0]
 
 
 def _comment_unit(src, path) -> str | None:
@@ -107,18 +101,15 @@ def _comment_unit(src, path) -> str | None:
 
 
 def _choose_unit(path, xname, src, unit):
-    """(unit, unit_source): the file's statement, else the caller's, else degrees."""
-    stated = unit_suffix(xname)
-    where = f"column {xname!r}"
-    if stated is None:
-        stated, where = _comment_unit(src, path), "the '# unit:' comment"
-    if stated is not None:
-        if unit is not None and unit != stated:
-            raise InputError(path, f"{where} states unit {stated}, but unit={unit!r} was given")
-        return stated, "file"
-    if unit is not None:
-        return unit, "user"
-    return "deg", "default"
+    """(unit, unit_source): the file's statement (the column's name, else a ``# unit:``
+    comment), else the caller's, else degrees."""
+    if unit_from_name(xname)[1] is None:
+        stated = _comment_unit(src, path)
+        if stated is not None:
+            if unit is not None and unit != stated:
+                raise InputError(path, f"the '# unit:' comment states unit {stated}, but unit={unit!r} was given")
+            return stated, "file"
+    return stated_unit(path, xname, unit)
 
 
 def read_difference(path, *, column=None, time_column=None, unit=None, format="auto", decimal=".") -> DifferenceLog:

@@ -50,6 +50,45 @@ def _looks_iso(s: str) -> bool:
 WHITESPACE = "whitespace"
 
 
+_UNIT_WORDS = {"deg": "deg", "degree": "deg", "degrees": "deg", "°": "deg", "rad": "rad", "radian": "rad",
+               "radians": "rad", "mrad": "mrad", "arcmin": "arcmin", "arcsec": "arcsec"}
+_BRACKET_UNIT = re.compile(r"^(.*?)\s*[\[(]\s*([a-z°]+)\s*[\])]\s*$|^(.*?)\s*(°)\s*$")
+
+
+def unit_from_name(name) -> tuple[str, str | None]:
+    """``(base, unit)``: the unit an angle column's name states, by a suffix (``x_arcmin``,
+    ``heading_rad``) or a bracket (``Heading [rad]``, ``hdg (deg)``, ``Heading (°)``), and the
+    name without it; unit None when the name states none.
+
+    Examples
+    --------
+    >>> unit_from_name("Heading [rad]"), unit_from_name("x_arcmin"), unit_from_name("gyro")
+    (('Heading', 'rad'), ('x', 'arcmin'), ('gyro', None))
+    """
+    name = str(name)
+    m = _BRACKET_UNIT.match(name.lower())
+    if m:
+        word = m.group(2) or m.group(4)
+        if word in _UNIT_WORDS:
+            return name[:len(m.group(1) if m.group(2) else m.group(3))], _UNIT_WORDS[word]
+    base, sep, suf = name.rpartition("_")
+    if sep and base and suf.lower() in _UNIT_WORDS and suf != "°":
+        return base, _UNIT_WORDS[suf.lower()]
+    return name, None
+
+
+def stated_unit(path, name, unit, what="column") -> tuple[str, str]:
+    """``(unit, source)`` of an angle column: the unit its name states ("file"), else ``unit``
+    (the caller's: "user"), else degrees ("default"); a caller's unit that contradicts the name
+    is refused."""
+    stated = unit_from_name(name)[1]
+    if stated is not None:
+        if unit is not None and unit != stated:
+            raise InputError(path, f"{what} {name!r} states unit {stated}, but unit={unit!r} was given")
+        return stated, "file"
+    return (unit, "user") if unit is not None else ("deg", "default")
+
+
 def _fields(line: str, sep: str) -> list:
     if sep == WHITESPACE:
         return [_unquote(c) for c in line.split()]
@@ -761,7 +800,7 @@ def _stamp_form(basis: str) -> str:
 
 
 def read_table_heading(path, *, format="csv", time_column=None, date_column=None, heading_column=None,
-                       time_format=None, unit="deg", start_time=None, rate=None, decimal=".") -> HeadingLog:
+                       time_format=None, unit=None, start_time=None, rate=None, decimal=".") -> HeadingLog:
     """Read a CSV/TSV or Parquet heading log (see :func:`read_heading`).
 
     Tables as loggers export them: title, comment and blank lines above the header, spaces
@@ -769,6 +808,8 @@ def read_table_heading(path, *, format="csv", time_column=None, date_column=None
     column named like date beside a time-of-day column), stamps in the logger forms of
     :mod:`headcheck.readers.stamps` (``time_format`` for an ambiguous day/month order). The
     log's ``source`` is the heading column, ``time_columns`` the date and time columns read.
+    The headings' unit is the one the column's name states (``heading_rad``, ``Heading [rad]``),
+    else ``unit``, else degrees (:func:`stated_unit`); the log's ``unit`` says which.
     """
     return read_table_headings(path, [heading_column], format=format, time_column=time_column,
                                date_column=date_column, time_format=time_format, unit=unit,
@@ -776,11 +817,12 @@ def read_table_heading(path, *, format="csv", time_column=None, date_column=None
 
 
 def read_table_headings(path, heading_columns, *, format="csv", time_column=None, date_column=None,
-                        time_format=None, unit="deg", start_time=None, rate=None, decimal=".") -> list:
+                        time_format=None, unit=None, start_time=None, rate=None, decimal=".") -> list:
     """Several heading channels of one table, read once: one :class:`HeadingLog` per entry of
     ``heading_columns`` (a name, an index, or None for the automatic choice)."""
     path = str(path)
-    unit_factor(unit)
+    if unit is not None:
+        unit_factor(unit)
     wanted, src = None, None
     if format == "csv":
         src = open_source(path)
@@ -808,6 +850,7 @@ def _table_log(path, tab: TableData, format, time_column, date_column, heading_c
     dname = pair_date_column(df, names, tname, date_column, path)
     if dname is not None and dname in (tname, hname):
         raise InputError(path, f"the date column {dname!r} is also the time or heading column")
+    unit = stated_unit(path, hname, unit, "heading column")[0]
     tally = Tally()
     tally.merge(tab.tally)
     nrows = df.height
@@ -834,5 +877,5 @@ def _table_log(path, tab: TableData, format, time_column, date_column, heading_c
                       format=format, source=str(hname), lines=int(tab.lines), rejected=rej,
                       first_bad=first, skipped=_clean_counts(tab.skipped), address=None, time_basis=basis,
                       **(tab.source.describe() if tab.source is not None else {}),
-                      header_line=tab.header_line, stamp_form=_stamp_form(basis),
+                      header_line=tab.header_line, stamp_form=_stamp_form(basis), unit=unit,
                       time_columns=tuple(str(c) for c in (dname, tname) if c is not None))
