@@ -613,3 +613,24 @@ def test_time_of_day_logger_stamps_across_midnight(tmp_path, monkeypatch):
     assert_same_log(log, read_general(p, monkeypatch, navigation=True, start_time="2024-06-01T23:00:00Z"))
     ch = HeadingChunks(p, chunk_bytes=4096, start_time="2024-06-01T23:00:00Z")
     np.testing.assert_array_equal(np.concatenate([t for t, _ in ch]), log.t)
+
+
+@pytest.mark.parametrize("form", ["epoch", "iso", "tod"])
+def test_serial_terminal_stamps_in_brackets(tmp_path, form):
+    """``[2024-06-01 12:00:00.123] $HEHDT,...`` (a serial terminal's capture): the brackets
+    separate the stamp as blanks do; the samples are those of the same log without them."""
+    n = 300
+    t0 = dt.datetime(2024, 6, 1, 12, 0, 0, tzinfo=dt.timezone.utc)
+    plain, bracketed = [], []
+    for i in range(n):
+        d = t0 + dt.timedelta(milliseconds=100 * i)
+        stamp = {"epoch": f"{d.timestamp():.3f}", "iso": f"{d:%Y-%m-%d %H:%M:%S}.{d.microsecond // 1000:03d}",
+                 "tod": f"{d:%H:%M:%S}.{d.microsecond // 1000:03d}"}[form]
+        s = sen(f"HEHDT,{(100 + 0.1 * i) % 360:.2f},T")
+        plain.append(f"{stamp} {s}")
+        bracketed.append(f"[{stamp}]{' ' if i % 2 else ''}{s}")
+    a = read_nmea(write(tmp_path, "plain.nmea", plain))
+    b = read_nmea(write(tmp_path, "br.nmea", bracketed))
+    assert b.n == n and b.stamp_form == a.stamp_form and accounted(b)
+    np.testing.assert_array_equal(b.t, a.t)
+    np.testing.assert_array_equal(b.heading, a.heading)

@@ -184,7 +184,7 @@ def test_stamp_between_labels(prefix, stamp):
 
 tokens = st.one_of(st.sampled_from(["GYRO", "NAV", "SEAPATH", "x1", "2024-05-28", "20:00:00.5", "+3", "-", "17.5"]),
                    st.text(alphabet="ab09+-.:", min_size=1, max_size=6))
-seps = st.sampled_from([" ", "  ", "\t", ",", ";", ", "])
+seps = st.sampled_from([" ", "  ", "\t", ",", ";", ", ", "[", "] ", "]"])
 
 
 @given(st.lists(st.lists(st.tuples(tokens, seps), min_size=0, max_size=6), min_size=1, max_size=30))
@@ -202,7 +202,7 @@ def test_stamp_bounds_equals_python_twin(rows):
     pe = ps + np.array([len(p) for p in prefixes])
     ss, se, has = stamp_bounds(buf, ps, pe)
     for i, p in enumerate(prefixes):
-        toks = [(m.start(), m.end()) for m in re.finditer(rb"[^ \t,;]+", p[:MAX_PREFIX])]
+        toks = [(m.start(), m.end()) for m in re.finditer(rb"[^ \t,;\[\]]+", p[:MAX_PREFIX])]
         lead = [(a, b) for a, b in toks if p[a:a + 1] in (b"0", b"1", b"2", b"3", b"4", b"5", b"6", b"7",
                                                           b"8", b"9", b"+", b"-")]
         assert bool(has[i]) == bool(lead)

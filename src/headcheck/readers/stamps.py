@@ -61,9 +61,12 @@ __all__ = ["StampForm", "detect_stamp_form", "stamp_bounds", "split_prefix", "pa
 #: Longest line prefix (bytes before ``$``) searched for a stamp.
 MAX_PREFIX = 96
 
+#: Bytes that separate the tokens of a line prefix (a serial terminal's ``[stamp]`` brackets too).
+STAMP_SEPARATORS = b" \t,;\r\x00[]"
 _SEP = np.zeros(256, dtype=bool)
-for _c in b" \t,;\r\x00":
+for _c in STAMP_SEPARATORS:
     _SEP[_c] = True
+_TOKEN = re.compile(b"[^" + re.escape(STAMP_SEPARATORS) + b"]+")
 _LEAD = np.zeros(256, dtype=bool)
 for _c in b"0123456789+-":
     _LEAD[_c] = True
@@ -412,7 +415,8 @@ def stamp_bounds(buf: np.ndarray, ps: np.ndarray, pe: np.ndarray):
 
     The stamp runs from the first token that begins with a digit, ``+`` or ``-`` to the end of
     the last such token (so ``2024-05-28 20:00:00.063`` is one stamp); tokens are separated by
-    blanks, tabs, commas or semicolons, and the other tokens are label words. Returns
+    blanks, tabs, commas, semicolons or brackets (:data:`STAMP_SEPARATORS`: ``[12:00:00.123]``),
+    and the other tokens are label words. Returns
     ``(ss, se, has)``; ``has`` is False where the prefix holds no such token (or is longer
     than :data:`MAX_PREFIX`, where the first :data:`MAX_PREFIX` bytes are searched).
     """
@@ -443,7 +447,7 @@ def stamp_bounds(buf: np.ndarray, ps: np.ndarray, pe: np.ndarray):
 
 def split_prefix(prefix: bytes):
     """Python twin of :func:`stamp_bounds` on one prefix: ``(i0, i1)`` of the stamp or None."""
-    toks = [(m.start(), m.end()) for m in re.finditer(rb"[^ \t,;\r\x00]+", prefix[:MAX_PREFIX])]
+    toks = [(m.start(), m.end()) for m in _TOKEN.finditer(prefix[:MAX_PREFIX])]
     lead = [(a, b) for a, b in toks if prefix[a] in b"0123456789+-"]
     if not lead:
         return None
