@@ -489,3 +489,44 @@ def test_a_difference_columns_bracketed_unit():
     assert unit_from_name("x [arcmin]") == ("x", "arcmin") and unit_from_name("dx (mrad)") == ("dx", "mrad")
     assert unit_from_name("x_arcsec") == ("x", "arcsec") and unit_from_name("x [m]") == ("x [m]", None)
     assert unit_from_name("heading_deg") == ("heading", "deg") and unit_from_name("roll_rate") == ("roll_rate", None)
+
+
+def test_json_records_as_a_logger_writes_them(tmp_path):
+    """openrvdas-style JSON Lines (``{"data_id": .., "timestamp": .., "fields": {"HeadingTrue":
+    ..}}``): the nested heading is found, a bad line and a blank line are counted at their line
+    numbers, and an array of the same objects reads the same samples; the values are the ones
+    json.dumps wrote."""
+    import json
+
+    ts = stamps()
+    (h,) = headings()
+    recs = [{"data_id": "gyro1", "message_type": "$HEHDT", "timestamp": t.timestamp(),
+             "fields": {"HeadingTrue": float(v), "GyroStatus": "A"}} for t, v in zip(ts, h)]
+    lines = [json.dumps(r) for r in recs]
+    lines.insert(50, '{"timestamp": 1, "fields": ')  # line 51: not JSON
+    lines.insert(100, "")  # line 101: blank
+    p = tmp_path / "gyro.jsonl"
+    p.write_text("\n".join(lines) + "\n")
+    log = read_heading(p)
+    assert log.format == "json" and log.source == "fields.HeadingTrue" and log.n == N and accounted(log)
+    assert log.rejected == {"malformed": 1} and log.first_bad == {"malformed": [51]} and log.skipped == {"blank": 1}
+    np.testing.assert_array_equal(log.t, [t.timestamp() for t in ts])
+    np.testing.assert_array_equal(log.heading, h)
+    q = tmp_path / "gyro.json"
+    q.write_text(json.dumps(recs, indent=1))
+    arr = read_heading(q)
+    assert arr.format == "json" and arr.n == N and arr.rejected == {}
+    np.testing.assert_array_equal(arr.heading, h)
+    clean = tmp_path / "clean.jsonl"  # (polars' fast path: no bad line)
+    clean.write_text("\n".join(json.dumps(r) for r in recs) + "\n")
+    fast = read_heading(clean)
+    np.testing.assert_array_equal(fast.t, log.t)
+    np.testing.assert_array_equal(fast.heading, h)
+    assert fast.lines == N and accounted(fast)
+
+
+def test_json_without_numbers_is_refused(tmp_path):
+    p = tmp_path / "words.jsonl"
+    p.write_text('{"a": "x"}\n{"a": "y"}\n')
+    with pytest.raises(InputError, match="words.jsonl: the JSON records hold no number or time stamp"):
+        read_heading(p)

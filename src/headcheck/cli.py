@@ -771,7 +771,7 @@ def _add_analyze(sub):
     q.add_argument("campaign", nargs="?", help="campaign file (TOML)")
     g = q.add_argument_group("runs (repeat per run; options before the first --run belong to no run)")
     g.add_argument("--run", metavar="NAME", help="starts a run named NAME")
-    g.add_argument("--tested", metavar="FILE", help="the run's tested heading log (NMEA, CSV/TSV, Parquet)")
+    g.add_argument("--tested", metavar="FILE", help="the run's tested heading log (NMEA, CSV/TSV, Parquet, JSON)")
     g.add_argument("--reference", metavar="FILE", help="the run's reference heading log")
     g.add_argument("--difference", metavar="FILE",
                    help="or: a ready difference series x = tested - reference (CSV/Parquet); without a "

@@ -29,7 +29,7 @@ UNIT_NAMES = ("deg", "arcmin", "arcsec", "rad", "mrad")
 _DEG_PER_UNIT = {"deg": 1.0, "arcmin": 1 / 60, "arcsec": 1 / 3600, "rad": 180 / math.pi,
                  "mrad": 0.18 / math.pi}
 #: Input formats a file spec may name.
-FORMATS = ("auto", "csv", "nmea", "parquet")
+FORMATS = ("auto", "csv", "nmea", "parquet", "json")
 #: Reader keyword arguments a file spec may carry (passed through unchanged to the readers).
 READER_KEYS = ("format", "time_column", "date_column", "heading_column", "column", "time_format",
                "sentence", "talker", "unit", "decimal", "start_time", "rate", "allow_missing_checksum",

@@ -145,7 +145,7 @@ def _read_columns(path, columns, kw) -> list:
     fmt = kw.get("format", "auto")
     if fmt == "auto":
         fmt = detect_format(path)
-    if fmt not in ("csv", "parquet"):
+    if fmt not in ("csv", "parquet", "json"):
         return [read_heading(path, **kw, heading_column=c) for c in columns]
     opts = _reader_options(path, fmt, read_table_headings, {k: v for k, v in kw.items() if k != "format"})
     logs = read_table_headings(path, columns, format=fmt, **opts)
@@ -190,7 +190,7 @@ def read_heading(path, *, format="auto", time_column=None, date_column=None, hea
     Parameters
     ----------
     path : str or Path
-    format : {"auto", "csv", "nmea", "parquet"}
+    format : {"auto", "csv", "nmea", "parquet", "json"}
     time_column, heading_column : str or int, optional
         CSV/Parquet columns by name or 0-based index. Defaults: a column named like "time"
         (else the first) and one named like "heading" (else the first other column).
@@ -227,8 +227,8 @@ def read_heading(path, *, format="auto", time_column=None, date_column=None, hea
     given = dict(time_column=time_column, date_column=date_column, heading_column=heading_column,
                  time_format=time_format, sentence=sentence, talker=talker, unit=unit, decimal=decimal,
                  allow_missing_checksum=allow_missing_checksum, start_time=start_time, rate=rate, **more)
-    if format not in ("auto", "csv", "nmea", "parquet"):
-        raise InputError(path, f"unknown format {format!r}; use auto, csv, nmea or parquet")
+    if format not in ("auto", "csv", "nmea", "parquet", "json"):
+        raise InputError(path, f"unknown format {format!r}; use auto, csv, nmea, parquet or json")
     src = None if format == "parquet" or path.lower().endswith((".parquet", ".pq")) else open_source(path)
     fmt = detect_format(src if src is not None else path) if format == "auto" else format
     if fmt == "nmea":

@@ -302,9 +302,16 @@ def open_source(path) -> Source:
                   line_endings=line_endings)
 
 
+def looks_json(head: bytes) -> bool:
+    """True when a log's text begins as JSON records do (``{`` or ``[{``, blanks aside)."""
+    s = head.lstrip()
+    return s.startswith(b"{") or (s.startswith(b"[") and s[1:].lstrip().startswith((b"{", b"]")))
+
+
 def detect_format(path) -> str:
-    """"parquet" (by magic bytes or extension), "nmea" (sentences with '$' in the first
-    lines) or "csv". Compressed and UTF-16 logs are looked at after decoding."""
+    """"parquet" (by magic bytes or extension), "json" (records: JSON Lines or an array of
+    objects), "nmea" (sentences with '$' in the first lines) or "csv". Compressed and UTF-16
+    logs are looked at after decoding."""
     if isinstance(path, Source):
         src, path = path, path.path
     else:
@@ -317,6 +324,8 @@ def detect_format(path) -> str:
         raise InputError(path, "empty file")
     if head[:4] == b"PAR1":
         return "parquet"
+    if looks_json(head):
+        return "json"
     lines = [ln for ln in head.split(b"\n")[:50] if ln.strip()]
     nmea = sum(1 for ln in lines if b"$" in ln and (b"*" in ln or b"," in ln.split(b"$", 1)[1]))
     return "nmea" if nmea * 2 >= len(lines) and nmea > 0 else "csv"

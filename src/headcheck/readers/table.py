@@ -20,6 +20,7 @@ from ._log import HeadingLog
 from ._source import HEAD_BYTES, Source, _open_fd, open_source, pread_into
 from ._tally import Code, LineRange, Reason, Tally, _clean_counts, _repair_order
 from .stamps import TimeOfDay, in_seconds
+from .jsonl import read_json_frame
 from .parquet import read_parquet_frame
 
 __all__ = ["read_table_heading", "read_table_headings", "choose_columns"]
@@ -347,6 +348,9 @@ def read_table(path, fmt, columns_wanted, *, decimal=".", src: Source | None = N
         df, lineno, nrows, names, _ = read_parquet_frame(path)
         return TableData(df, lineno, nrows, list(names), None, Tally(), {})
     src = open_source(path) if src is None else src
+    if fmt == "json":
+        df, lineno, nrows, names, tally, skipped = read_json_frame(path, src)
+        return TableData(df, lineno, nrows, names, None, tally, skipped, src)
     skip, sep, header, names = csv_head(src)
     if decimal not in (".", ","):
         raise InputError(path, f"decimal must be '.' or ',', got {decimal!r}")
