@@ -41,13 +41,13 @@ def _usable(df):
     """The columns a heading table can use: numbers, and strings that are numbers or stamps."""
     import polars as pl
 
-    from .table import _is_number, _looks_iso
+    from .table import is_number, looks_iso
 
     keep = []
     for name, dtype in df.schema.items():
         if dtype == pl.String:
             first = df.get_column(name).drop_nulls().head(1).to_list()
-            if not first or not (_is_number(first[0]) or _looks_iso(first[0]) or ":" in first[0]):
+            if not first or not (is_number(first[0]) or looks_iso(first[0]) or ":" in first[0]):
                 continue
         elif not (dtype.is_numeric() or dtype.is_temporal()):
             continue

@@ -32,7 +32,8 @@ TIME_NAMES = ("time", "t", "timestamp", "datetime", "date_time", "utc", "epoch",
 HEADING_NAMES = ("heading", "hdg", "hdt", "yaw", "psi", "heading_deg", "true_heading")
 
 
-def _is_number(s: str) -> bool:
+def is_number(s: str) -> bool:
+    """True when the text is a number (Python's float() reads it)."""
     try:
         float(s)
         return True
@@ -40,7 +41,8 @@ def _is_number(s: str) -> bool:
         return False
 
 
-def _looks_iso(s: str) -> bool:
+def looks_iso(s: str) -> bool:
+    """True when the text is an ISO 8601 date-time (the readers' parse_iso reads it)."""
     b = np.frombuffer(s.strip().encode("utf-8", "replace"), dtype=np.uint8)
     return bool(parse_iso(b, np.array([0]), np.array([b.size]))[1][0])
 
@@ -147,11 +149,11 @@ def csv_head(src: Source):
         raise InputError(path, "empty file" if not src.head.strip() else "no data rows")
     sep, m = _choose_sep([ln for _, ln in content[:200]])
     first_data = next((k for k, (_, ln) in enumerate(content)
-                       if _nfields(ln, sep) == m and any(_is_number(c) for c in _fields(ln, sep))), None)
+                       if _nfields(ln, sep) == m and any(is_number(c) for c in _fields(ln, sep))), None)
     if first_data is None:  # no line with numbers: the first line decides, as a header or data
         skip, first = content[0]
         fields = _fields(first, sep)
-        header = any(not (_is_number(c) or _looks_iso(c)) for c in fields if c) or all(not c for c in fields)
+        header = any(not (is_number(c) or looks_iso(c)) for c in fields if c) or all(not c for c in fields)
     elif first_data > 0:
         skip, first = content[first_data - 1]
         fields, header = _fields(first, sep), True
@@ -263,14 +265,14 @@ def _parse_time_strings(series, time_format=None, path=None):
 
     s = _clean_strings(series)
     firsts = s.drop_nulls().filter(s.drop_nulls().str.len_bytes() > 0).head(1).to_list()
-    if time_format is None and firsts and _is_number(firsts[0]):
+    if time_format is None and firsts and is_number(firsts[0]):
         num = s.cast(pl.Float64, strict=False).to_numpy().astype(np.float64)
         ok = np.isfinite(num)
         empty = (s.is_null() | (s.str.len_bytes() == 0)).fill_null(True).to_numpy()
         return np.where(ok, num, np.nan), ok & ~empty, empty, "seconds"
     buf, st, en, isnull = _arrow_bytes(s)
     empty = isnull | (en <= st)
-    if time_format is None and (not firsts or _looks_iso(firsts[0])):
+    if time_format is None and (not firsts or looks_iso(firsts[0])):
         t, ok = parse_iso(buf, st, en)
         basis = "iso"
     else:
