@@ -141,8 +141,8 @@ def test_a_space_inside_a_field_keeps_the_separator(tmp_path):
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.sampled_from([b"a", b"7", b".", b" ", b"\t", b"\r", b"\n", b"  ", b" \r\n"]), max_size=40))
 def test_whitespace_to_tabs_property(parts):
-    """Line by line as ``re.split`` would: a CR ending a line and the runs of spaces and tabs at the
-    ends go, each run between two fields becomes one tab, and the newlines stay."""
+    """Line by line as ``re.split`` would: the runs of spaces, tabs and CRs at the ends go, each
+    run between two fields becomes one tab, and the newlines stay."""
     import re
 
     from headcheck.readers.table import whitespace_to_tabs
@@ -150,11 +150,9 @@ def test_whitespace_to_tabs_property(parts):
     b = b"".join(parts)
     segs = b.split(b"\n")
     want = []
-    for i, seg in enumerate(segs):
-        if i < len(segs) - 1 and seg.endswith(b"\r"):
-            seg = seg[:-1]
-        seg = seg.strip(b" \t")
-        want.append(b"\t".join(re.split(rb"[ \t]+", seg)) if seg else b"")
+    for seg in segs:
+        seg = seg.strip(b" \t\r")
+        want.append(b"\t".join(re.split(rb"[ \t\r]+", seg)) if seg else b"")
     got = whitespace_to_tabs(np.frombuffer(b, dtype=np.uint8)).tobytes()
     assert got == b"\n".join(want)
 
@@ -530,3 +528,24 @@ def test_json_without_numbers_is_refused(tmp_path):
     p.write_text('{"a": "x"}\n{"a": "y"}\n')
     with pytest.raises(InputError, match="words.jsonl: the JSON records hold no number or time stamp"):
         read_heading(p)
+
+
+def test_single_blank_tables_take_the_fixed_layout_path_and_fall_back(tmp_path):
+    """A large table with one blank between fields reads at fixed columns (as its comma twin);
+    one row with two blanks sends it to the general whitespace path: the same samples."""
+    n = 6000
+    t = 1717200000.0 + 0.01 * np.arange(n)
+    h = np.round(np.random.default_rng(2).uniform(100, 999.99, n) % 360, 2)
+    rows = [f"{a:.2f} {b:06.2f}" for a, b in zip(t, h)]
+    comma = tmp_path / "c.csv"
+    comma.write_text("time,heading\n" + "\n".join(r.replace(" ", ",") for r in rows) + "\n")
+    want = read_heading(comma)
+    for k, text in enumerate([rows, rows[:3000] + [rows[3000].replace(" ", "  ")] + rows[3001:]]):
+        p = tmp_path / f"s{k}.txt"
+        p.write_text("time heading\n" + "\n".join(text) + "\n")
+        got = read_heading(p)
+        np.testing.assert_array_equal(got.t, want.t)
+        np.testing.assert_array_equal(got.heading, want.heading)
+        assert got.lines == n and accounted(got)
+        ch = HeadingChunks(p, chunk_bytes=1 << 16)
+        np.testing.assert_array_equal(np.concatenate([a for a, _ in ch]), want.t)

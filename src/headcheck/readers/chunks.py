@@ -12,8 +12,8 @@ from ._tally import Reason, Tally, _check_repair, _clean_counts, _ln_concat, _or
 from .nmea import NmeaScan, choose_key, nmea_chunk
 from .nmea_fixed import KeyAcc
 from .stamps import TimeOfDay, numeric_time_unit
-from .table import (choose_columns, csv_head, fixed_csv_rows, pair_date_column, stated_unit, table_lines,
-                    table_rows)
+from .table import (choose_columns, csv_head, fixed_csv_rows, fixed_sep, pair_date_column, stated_unit,
+                    table_lines, table_rows)
 
 __all__ = ["HeadingChunks", "iter_heading_chunks"]
 
@@ -167,7 +167,7 @@ class HeadingChunks:
                 line0 = drop
             if buf.size == 0:
                 continue
-            df = fixed_csv_rows(buf, sep, names, [tname, hname]) if fixed_ok else None
+            df = fixed_csv_rows(buf, fixed_sep(sep), names, [tname, hname]) if fixed_ok else None
             if df is not None:
                 lineno = line0 + 1 + np.arange(df.height, dtype=np.int64)
                 self.lines += df.height

@@ -98,6 +98,13 @@ def _fields(line: str, sep: str) -> list:
     return [_unquote(c.strip()) for c in line.split(sep)]
 
 
+def fixed_sep(sep: str) -> str:
+    """The separator the fixed-layout paths try: a single blank for a whitespace-separated table
+    (rows with one blank between fields, as the first row has, read at fixed columns; any other
+    row sends the file to the general path)."""
+    return " " if sep == WHITESPACE else sep
+
+
 def _nfields(line: str, sep: str) -> int:
     return len(line.split()) if sep == WHITESPACE else line.count(sep) + 1
 
@@ -368,7 +375,7 @@ def read_table(path, fmt, columns_wanted, *, decimal=".", src: Source | None = N
              and all(c in names for c in columns_wanted))
     offered = fixed and off is not None and src.plain  # fixed_csv_file decides for a plain file
     if offered:
-        nf = fixed_csv_file(src, off, sep, names, list(columns_wanted))
+        nf = fixed_csv_file(src, off, fixed_sep(sep), names, list(columns_wanted))
         if nf is not None:
             return TableData(nf, LineRange(first + 1, nf.height), nf.height, names, sep, Tally(), {}, src,
                              header_line)
@@ -380,7 +387,7 @@ def read_table(path, fmt, columns_wanted, *, decimal=".", src: Source | None = N
     # the decoded text of a compressed or re-encoded file (not offered above) is tried here;
     # a plain file that did not fit its fixed layout is not scanned a second time
     if fixed and not offered and body.size >= FIXED_MIN_BYTES:
-        nf = fixed_csv_rows(body, sep, names, list(columns_wanted))
+        nf = fixed_csv_rows(body, fixed_sep(sep), names, list(columns_wanted))
         if nf is not None:
             return TableData(nf, LineRange(first + 1, nf.height), nf.height, names, sep, Tally(), {}, src,
                              header_line)
@@ -486,33 +493,34 @@ def table_lines(buf, line1, sep, names, wanted, decimal, path, tally: Tally, ski
 
 
 def whitespace_to_tabs(buf):
-    """The lines of ``buf`` (uint8) with each run of spaces and tabs between two fields made one
-    tab, and the runs at the line ends (a CR before the newline too) removed; the newlines stay,
-    so every line keeps its number.
+    """The lines of ``buf`` (uint8) with each run of spaces, tabs and carriage returns between two
+    fields made one tab, and the runs at the line ends (a CR before the newline too) removed; the
+    newlines stay, so every line keeps its number.
 
     Examples
     --------
     >>> whitespace_to_tabs(np.frombuffer(b"  1.5   20\\t 3 \\r\\n\\n 4 5", np.uint8)).tobytes()
     b'1.5\\t20\\t3\\n\\n4\\t5'
     """
-    nl = buf == 10
-    ws = (buf == 32) | (buf == 9)
-    ws[:-1] |= (buf[:-1] == 13) & nl[1:]  # a CR ending a line
-    if not ws.any():
+    n = buf.size
+    ws = buf == 32  # (three comparisons: ~10x faster than a lookup table's take)
+    ws |= buf == 9
+    ws |= buf == 13
+    edge = np.empty(n + 1, dtype=bool)  # edge[i]: ws changes between bytes i-1 and i
+    edge[0], edge[n] = (ws[0], ws[-1]) if n else (False, False)
+    np.not_equal(ws[1:], ws[:-1], out=edge[1:n])
+    b = np.flatnonzero(edge)  # the runs of whitespace: [b[0], b[1]), [b[2], b[3]), ...
+    if b.size == 0:
         return buf
-    after = np.empty_like(ws)  # the byte before is whitespace or a line's end (or there is none)
-    after[0] = True
-    after[1:] = ws[:-1] | nl[:-1]
-    run = np.flatnonzero(ws & ~after)  # the first byte of each run inside or at the end of a line
-    field = np.flatnonzero(~ws)  # the next byte that is not whitespace: a field, or the line's end
-    nxt = np.searchsorted(field, run)
-    inner = nxt < field.size
-    inner[inner] = ~nl[field[nxt[inner]]]
+    first, end = b[0::2], b[1::2]
+    inner = (first > 0) & (end < n)  # neither at the start nor at the end of the buffer ...
+    inner[inner] = (buf[first[inner] - 1] != 10) & (buf[end[inner]] != 10)  # ... nor of a line
+    if inner.all() and first.size == int(np.count_nonzero(ws)):  # one blank between fields, always
+        return np.where(ws, np.uint8(9), buf)
     keep = ~ws
-    keep[run[inner]] = True
+    keep[first[inner]] = True  # a run between two fields: its first byte, made a tab
     out = buf[keep]
-    out[ws[keep]] = 9
-    return out
+    return np.where(ws[keep], np.uint8(9), out)
 
 
 def _lines_and_fields(buf, sep: int):
