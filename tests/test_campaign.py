@@ -624,7 +624,9 @@ def test_lines_lost_to_the_readers_warn_then_reserve(tmp_path, capsys, bad, warn
 
 
 def test_reader_losses_thresholds():
-    src = lambda used, lost: {"t": {"path": "t", "used": used, "rejected": {"nan": lost}, "first_bad": {}}}  # noqa: E731
+    def src(used, lost):
+        return {"t": {"path": "t", "used": used, "rejected": {"nan": lost}, "first_bad": {}}}
+
     assert campaign.reader_losses(src(99, 1)) == ((), ())  # 1 %: said in the source line only
     w, r = campaign.reader_losses(src(98, 2))
     assert len(w) == 1 and "2 of 100 data lines (2 %)" in w[0] and r == ()

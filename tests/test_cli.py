@@ -516,3 +516,27 @@ def test_listing_the_commands_does_not_import_watch():
     code = "import sys; from headcheck import cli; cli.build_parser(); print('headcheck.watch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
+
+
+def test_text_output_says_what_the_pairing_left_out(tmp_path, capsys):
+    """Logs that overlap for 100 s of 1000: the run block names the pairs and the samples left
+    out by reason, for each log (the counts: the samples outside [900, 1000] s)."""
+    import numpy as np
+
+    rng = np.random.default_rng(1)
+    ta = np.round(np.arange(0, 1000, 0.1), 1)
+    tb = np.round(np.arange(900, 2000, 0.1), 1)
+    f = lambda s: (100 + 10 * np.sin(s / 50)) % 360  # noqa: E731
+    (tmp_path / "a.csv").write_text("time,heading\n" + "".join(
+        f"{a:.1f},{b:.4f}\n" for a, b in zip(ta, f(ta) + rng.normal(0, 0.01, ta.size))))
+    (tmp_path / "b.csv").write_text("time,heading\n" + "".join(
+        f"{a:.1f},{b:.4f}\n" for a, b in zip(tb, f(tb) + rng.normal(0, 0.005, tb.size))))
+    assert cli.main(["analyze", "--run", "A", "--tested", str(tmp_path / "a.csv"),
+                     "--reference", str(tmp_path / "b.csv"),
+                 "--sigma-ref", "0.005", "--eps-ref", "0.05", "--sigma-max", "0.06"]) == 0
+    out = capsys.readouterr().out
+    n_a = int(np.sum(ta < 900))
+    n_b = int(np.sum(tb > ta[-1] + 0.05))
+    line = next(ln for ln in out.splitlines() if ln.strip().startswith("paired:"))
+    assert line.strip() == (f"paired: {ta.size - n_a} pairs; not paired: tested outside_overlap {n_a}; "
+                            f"reference outside_overlap {n_b}")

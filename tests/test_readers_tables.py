@@ -436,7 +436,8 @@ def test_time_of_day_stamps_across_midnight(tmp_path, start):
     ts = [t0 + dt.timedelta(milliseconds=250 * i) for i in range(N)]  # to 00:00:44.75
     (h,) = headings()
     p = tmp_path / "tod.csv"
-    p.write_text("utc,heading\n" + "".join(f"{t:%H:%M:%S}.{t.microsecond // 1000:03d},{v:.2f}\n" for t, v in zip(ts, h)))
+    p.write_text("utc,heading\n" + "".join(f"{t:%H:%M:%S}.{t.microsecond // 1000:03d},{v:.2f}\n"
+                                          for t, v in zip(ts, h)))
     kw = {"start_time": start} if start else {}
     log = read_heading(p, **kw)
     day = dt.datetime(2024, 9, 16, tzinfo=dt.timezone.utc) if start else dt.datetime(1970, 1, 1, tzinfo=dt.timezone.utc)
@@ -457,8 +458,10 @@ def test_difference_series_with_time_of_day_across_midnight(tmp_path):
     np.testing.assert_array_equal(np.diff(d.t), 0.5)  # the samples after midnight kept, in order
 
 
-@pytest.mark.parametrize("name, unit, scale", [("heading_rad", "rad", np.pi / 180), ("Heading [rad]", "rad", np.pi / 180),
-                                               ("hdg_mrad", "mrad", 1000 * np.pi / 180), ("gyro (arcmin)", "arcmin", 60.0),
+@pytest.mark.parametrize("name, unit, scale", [("heading_rad", "rad", np.pi / 180),
+                                               ("Heading [rad]", "rad", np.pi / 180),
+                                               ("hdg_mrad", "mrad", 1000 * np.pi / 180),
+                                               ("gyro (arcmin)", "arcmin", 60.0),
                                                ("Heading (°)", "deg", 1.0), ("Heading [deg]", "deg", 1.0),
                                                ("gyro", "deg", 1.0)])
 def test_the_heading_columns_name_states_its_unit(tmp_path, name, unit, scale):

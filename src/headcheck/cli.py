@@ -516,6 +516,10 @@ def _print_summary(result):
             print(f"{r.name}:")
             for role, s in r.sources.items():
                 print(_source_line(role, s))
+            lost = "; ".join(f"{role} " + ", ".join(f"{k} {v}" for k, v in d.items())
+                             for role, d in (r.rejected or {}).items() if d and role in r.sources)
+            if lost and r.alignment is not None:
+                print(f"  paired: {r.alignment.n} pairs; not paired: {lost}")
         res = r.estimate.reservations
         if res:
             print(f"  reservations: {'; '.join(res)}")
