@@ -540,3 +540,32 @@ def test_text_output_says_what_the_pairing_left_out(tmp_path, capsys):
     line = next(ln for ln in out.splitlines() if ln.strip().startswith("paired:"))
     assert line.strip() == (f"paired: {ta.size - n_a} pairs; not paired: tested outside_overlap {n_a}; "
                             f"reference outside_overlap {n_b}")
+
+
+def test_unit_in_applies_to_the_table_and_not_to_the_nmea_log(tmp_path, capsys):
+    """``--unit-in rad`` with a CSV tested log in radians and an NMEA reference (degrees, always):
+    the run reads (it was refused: "unit does not apply" to the NMEA file) and the difference is
+    the one in degrees."""
+    import numpy as np
+
+    rng = np.random.default_rng(4)
+    t = 1717200000.0 + 0.1 * np.arange(3000)
+    truth = (350 + 0.01 * np.arange(3000)) % 360
+    g = np.round(truth + rng.normal(0, 0.02, t.size), 3) % 360
+    r = np.round(truth + rng.normal(0, 0.01, t.size), 3) % 360
+    (tmp_path / "t.csv").write_text("time,heading\n" + "".join(f"{a:.1f},{float(np.radians(b))!r}\n" for a, b in zip(t, g)))
+    lines = []
+    for a, b in zip(t, r):
+        body = f"HEHDT,{b:.3f},T"
+        cs = 0
+        for ch in body.encode():
+            cs ^= ch
+        lines.append(f"{a:.1f},${body}*{cs:02X}")
+    (tmp_path / "r.nmea").write_text("\n".join(lines) + "\n")
+    assert cli.main(["analyze", "--run", "A", "--tested", str(tmp_path / "t.csv"), "--reference",
+                     str(tmp_path / "r.nmea"), "--unit-in", "rad", "--sigma-ref", "0.01", "--eps-ref", "0.05",
+                     "--sigma-max", "0.06", "--json"]) == 0
+    run = json.loads(capsys.readouterr().out)["runs"][0]
+    x = (g - r + 180) % 360 - 180
+    assert run["n"] == t.size and run["mean"] == pytest.approx(x.mean(), abs=1e-9)
+    assert run["sources"]["tested"]["unit"] == "rad" and run["sources"]["reference"]["unit"] == "deg"

@@ -67,6 +67,20 @@ def _file(path, opts) -> "object":
     return FileSpec(Path(path), {k: v for k, v in opts.items() if v is not None})
 
 
+def _unit_in(path, unit_in) -> dict:
+    """``{"unit": unit_in}`` for a log whose headings may be in another unit (CSV, Parquet,
+    JSON), ``{}`` for NMEA, whose headings are degrees: ``--unit-in`` is the unit of the table
+    files of the command line, whatever the other log's format."""
+    if unit_in is None:
+        return {}
+    from .readers import detect_format
+
+    try:
+        return {} if detect_format(path) == "nmea" else {"unit": unit_in}
+    except HeadcheckError:
+        return {"unit": unit_in}  # (the reader names what is wrong with the file)
+
+
 def reader_options(args) -> dict:
     """{"tested": {...}, "reference": {...}} reader keywords from the one-line options."""
     out = {"tested": {}, "reference": {}}
@@ -103,8 +117,8 @@ def config_from_args(run_groups, *, reference, sigma_max, variant=2, offset="non
             missing = [k for k in ("tested", "reference") if k not in g]
             if missing:
                 raise HeadcheckError(f"run {name!r}: --{missing[0]} FILE is missing")
-            runs.append(RunSpec(name, tested=_file(g["tested"], {"unit": unit_in, **readers["tested"]}),
-                                reference=_file(g["reference"], {"unit": unit_in, **readers["reference"]})))
+            files = {k: _file(g[k], {**_unit_in(g[k], unit_in), **readers[k]}) for k in ("tested", "reference")}
+            runs.append(RunSpec(name, **files))
     if len({r.name for r in runs}) != len(runs):
         raise HeadcheckError("run names must be distinct (--run NAME)")
     try:
