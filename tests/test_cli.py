@@ -543,9 +543,9 @@ def test_text_output_says_what_the_pairing_left_out(tmp_path, capsys):
 
 
 def test_unit_in_applies_to_the_table_and_not_to_the_nmea_log(tmp_path, capsys):
-    """``--unit-in rad`` with a CSV tested log in radians and an NMEA reference (degrees, always):
-    the run reads (it was refused: "unit does not apply" to the NMEA file) and the difference is
-    the one in degrees."""
+    """``--unit-in rad --time-column time`` with a CSV tested log in radians and an NMEA
+    reference (degrees and stamps of its own): the run reads (it was refused: "does not apply"
+    to the NMEA file) and the difference is the one in degrees."""
     import numpy as np
 
     rng = np.random.default_rng(4)
@@ -563,7 +563,8 @@ def test_unit_in_applies_to_the_table_and_not_to_the_nmea_log(tmp_path, capsys):
         lines.append(f"{a:.1f},${body}*{cs:02X}")
     (tmp_path / "r.nmea").write_text("\n".join(lines) + "\n")
     assert cli.main(["analyze", "--run", "A", "--tested", str(tmp_path / "t.csv"), "--reference",
-                     str(tmp_path / "r.nmea"), "--unit-in", "rad", "--sigma-ref", "0.01", "--eps-ref", "0.05",
+                     str(tmp_path / "r.nmea"), "--unit-in", "rad", "--time-column", "time", "--sigma-ref", "0.01",
+                     "--eps-ref", "0.05",
                      "--sigma-max", "0.06", "--json"]) == 0
     run = json.loads(capsys.readouterr().out)["runs"][0]
     x = (g - r + 180) % 360 - 180

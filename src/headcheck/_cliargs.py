@@ -67,18 +67,23 @@ def _file(path, opts) -> "object":
     return FileSpec(Path(path), {k: v for k, v in opts.items() if v is not None})
 
 
-def _unit_in(path, unit_in) -> dict:
-    """``{"unit": unit_in}`` for a log whose headings may be in another unit (CSV, Parquet,
-    JSON), ``{}`` for NMEA, whose headings are degrees: ``--unit-in`` is the unit of the table
-    files of the command line, whatever the other log's format."""
-    if unit_in is None:
-        return {}
+#: Options of the command line for the table logs of a run (``--unit-in``, ``--time-column``,
+#: ``--date-column``), which an NMEA log beside them does not take.
+TABLE_ONLY = ("unit", "time_column", "date_column")
+
+
+def _for_format(path, opts: dict) -> dict:
+    """``opts`` for the log at ``path``: without :data:`TABLE_ONLY` when it is NMEA (its headings
+    are degrees, its stamps its own), whatever the other log's format."""
+    if not any(opts.get(k) is not None for k in TABLE_ONLY):
+        return opts
     from .readers import detect_format
 
     try:
-        return {} if detect_format(path) == "nmea" else {"unit": unit_in}
+        nmea = detect_format(path) == "nmea"
     except HeadcheckError:
-        return {"unit": unit_in}  # (the reader names what is wrong with the file)
+        return opts  # (the reader names what is wrong with the file)
+    return {k: v for k, v in opts.items() if k not in TABLE_ONLY} if nmea else opts
 
 
 def reader_options(args) -> dict:
@@ -117,7 +122,8 @@ def config_from_args(run_groups, *, reference, sigma_max, variant=2, offset="non
             missing = [k for k in ("tested", "reference") if k not in g]
             if missing:
                 raise HeadcheckError(f"run {name!r}: --{missing[0]} FILE is missing")
-            files = {k: _file(g[k], {**_unit_in(g[k], unit_in), **readers[k]}) for k in ("tested", "reference")}
+            files = {k: _file(g[k], _for_format(g[k], {"unit": unit_in, **readers[k]}))
+                     for k in ("tested", "reference")}
             runs.append(RunSpec(name, **files))
     if len({r.name for r in runs}) != len(runs):
         raise HeadcheckError("run names must be distinct (--run NAME)")
