@@ -84,3 +84,17 @@ def assert_same_log(a, b):
     assert tuple(getattr(a, k) for k in keys) == tuple(getattr(b, k) for k in keys)
     np.testing.assert_array_equal(a.t, b.t)
     np.testing.assert_array_equal(a.heading, b.heading)
+
+
+def xor_checksum(body: str) -> str:
+    """Independent NMEA checksum: XOR of the characters between '$' and '*', as two upper-case
+    hex digits (written here, not taken from the readers)."""
+    x = 0
+    for c in body.encode():
+        x ^= c
+    return f"{x:02X}"
+
+
+def nmea_sentence(body: str) -> str:
+    """``$body*hh`` with its checksum."""
+    return f"${body}*{xor_checksum(body)}"

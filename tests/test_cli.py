@@ -553,15 +553,11 @@ def test_unit_in_applies_to_the_table_and_not_to_the_nmea_log(tmp_path, capsys):
     truth = (350 + 0.01 * np.arange(3000)) % 360
     g = np.round(truth + rng.normal(0, 0.02, t.size), 3) % 360
     r = np.round(truth + rng.normal(0, 0.01, t.size), 3) % 360
-    (tmp_path / "t.csv").write_text("time,heading\n" + "".join(f"{a:.1f},{float(np.radians(b))!r}\n" for a, b in zip(t, g)))
-    lines = []
-    for a, b in zip(t, r):
-        body = f"HEHDT,{b:.3f},T"
-        cs = 0
-        for ch in body.encode():
-            cs ^= ch
-        lines.append(f"{a:.1f},${body}*{cs:02X}")
-    (tmp_path / "r.nmea").write_text("\n".join(lines) + "\n")
+    (tmp_path / "t.csv").write_text("time,heading\n" + "".join(f"{a:.1f},{float(np.radians(b))!r}\n"
+                                                             for a, b in zip(t, g)))
+    from conftest import nmea_sentence
+
+    (tmp_path / "r.nmea").write_text("".join(f"{a:.1f},{nmea_sentence(f'HEHDT,{b:.3f},T')}\n" for a, b in zip(t, r)))
     assert cli.main(["analyze", "--run", "A", "--tested", str(tmp_path / "t.csv"), "--reference",
                      str(tmp_path / "r.nmea"), "--unit-in", "rad", "--time-column", "time", "--sigma-ref", "0.01",
                      "--eps-ref", "0.05",

@@ -6,7 +6,6 @@ import datetime as dt
 import math
 import shutil
 import subprocess
-from functools import reduce
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import assert_same_log
+from conftest import assert_same_log, xor_checksum
 from headcheck.errors import InputError
 from headcheck.readers import (
     HeadingLog,
@@ -32,11 +31,6 @@ GYRO1 = REAL / "SKQ201822S_gyro_1-2018-12-06"
 GYRO2 = REAL / "SKQ201822S_gyro_2-2018-12-06"
 SEAPATH = REAL / "SKQ201822S_ins_seapath_position-2018-12-06"
 needs_real = pytest.mark.skipif(not REAL.is_dir(), reason=f"shared real data not found at {REAL}")
-
-
-def xor_checksum(body: str) -> str:
-    """Independent NMEA checksum: XOR of the characters between '$' and '*'."""
-    return "%02X" % reduce(lambda a, b: a ^ b, body.encode(), 0)
 
 
 def sentence(body: str, stamp: str | None = None, sep: str = " ") -> str:

@@ -7,7 +7,6 @@ from __future__ import annotations
 import datetime as dt
 import math
 import os
-from functools import reduce
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import assert_same_log
+from conftest import assert_same_log, nmea_sentence, xor_checksum
 import headcheck.readers.nmea_fixed as nmea_fixed
 from headcheck.errors import InputError
 from headcheck.readers import HeadingLog, read_heading
@@ -31,13 +30,7 @@ UTC = dt.timezone.utc
 T0 = dt.datetime(2024, 5, 28, 20, 0, 0, tzinfo=UTC)
 
 
-def xor_checksum(body: str) -> str:
-    """Independent NMEA checksum: XOR of the characters between '$' and '*'."""
-    return "%02X" % reduce(lambda a, b: a ^ b, body.encode(), 0)
-
-
-def sen(body: str) -> str:
-    return f"${body}*{xor_checksum(body)}"
+sen = nmea_sentence
 
 
 def accounted(log: HeadingLog) -> bool:

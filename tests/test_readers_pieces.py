@@ -13,7 +13,7 @@ import pytest
 
 import headcheck.readers as R
 import headcheck.readers._pool  # noqa: F401  (R._pool)
-from conftest import assert_same_log
+from conftest import assert_same_log, xor_checksum
 from headcheck.errors import InputError
 from headcheck.readers import read_heading, read_many
 from headcheck.readers._tally import FIRST_BAD, Tally
@@ -22,11 +22,6 @@ from headcheck.readers.nmea import read_nmea
 PIECE = 2500  # bytes per piece in these tests (~71 lines of 35 bytes: the fixed path still runs)
 
 
-def xor_checksum(body: str) -> str:
-    x = 0
-    for c in body.encode():
-        x ^= c
-    return f"{x:02X}"
 
 
 def line(i: int, h: float, stamp: float | None = None, addr: str = "HEHDT") -> str:

@@ -199,10 +199,13 @@ def test_columns_never_taken_as_the_heading(tmp_path, other):
     np.testing.assert_array_equal(log.heading, h)
 
 
-def test_no_candidate_heading_column_is_refused(tmp_path):
-    p = tmp_path / "nohdg.csv"
-    p.write_text("time,roll,pitch\n1,0.1,0.2\n2,0.1,0.2\n")
-    with pytest.raises(InputError, match="no heading column"):
+@pytest.mark.parametrize("name, text, msg", [
+    ("nohdg.csv", "time,roll,pitch\n1,0.1,0.2\n2,0.1,0.2\n", "no heading column"),
+    ("words.jsonl", '{"a": "x"}\n{"a": "y"}\n', r"words\.jsonl: the JSON records hold no number or time stamp")])
+def test_a_table_without_a_heading_is_refused(tmp_path, name, text, msg):
+    p = tmp_path / name
+    p.write_text(text)
+    with pytest.raises(InputError, match=msg):
         read_heading(p)
 
 
@@ -524,13 +527,6 @@ def test_json_records_as_a_logger_writes_them(tmp_path):
     np.testing.assert_array_equal(fast.t, log.t)
     np.testing.assert_array_equal(fast.heading, h)
     assert fast.lines == N and accounted(fast)
-
-
-def test_json_without_numbers_is_refused(tmp_path):
-    p = tmp_path / "words.jsonl"
-    p.write_text('{"a": "x"}\n{"a": "y"}\n')
-    with pytest.raises(InputError, match="words.jsonl: the JSON records hold no number or time stamp"):
-        read_heading(p)
 
 
 def test_single_blank_tables_take_the_fixed_layout_path_and_fall_back(tmp_path):
