@@ -566,3 +566,29 @@ def test_unit_in_applies_to_the_table_and_not_to_the_nmea_log(tmp_path, capsys):
     x = (g - r + 180) % 360 - 180
     assert run["n"] == t.size and run["mean"] == pytest.approx(x.mean(), abs=1e-9)
     assert run["sources"]["tested"]["unit"] == "rad" and run["sources"]["reference"]["unit"] == "deg"
+
+
+def test_start_time_dates_a_log_of_times_of_day(tmp_path, capsys):
+    """A tested log stamped ``23:59:00.000`` ... (times of day, across midnight) and an epoch
+    reference: without --start-time the overlap error says what to give; with the date alone
+    (``--start-time 2024-06-01``) the pairs are all the samples (datetime's stamps)."""
+    import datetime as dt
+
+    import numpy as np
+
+    t0 = dt.datetime(2024, 6, 1, 23, 59, 0, tzinfo=dt.timezone.utc)
+    ds = [t0 + dt.timedelta(milliseconds=100 * i) for i in range(3000)]
+    h = (10 + 5 * np.sin(np.arange(3000) / 100)) % 360
+    rng = np.random.default_rng(2)
+    (tmp_path / "t.csv").write_text("time,heading\n" + "".join(
+        f"{d:%H:%M:%S}.{d.microsecond // 1000:03d},{v + rng.normal(0, 0.01):.4f}\n" for d, v in zip(ds, h)))
+    (tmp_path / "r.csv").write_text("time,heading\n" + "".join(
+        f"{d.timestamp():.1f},{v + rng.normal(0, 0.005):.4f}\n" for d, v in zip(ds, h)))
+    args = ["analyze", "--run", "A", "--tested", str(tmp_path / "t.csv"), "--reference", str(tmp_path / "r.csv"),
+            "--sigma-ref", "0.005", "--eps-ref", "0.05", "--sigma-max", "0.06", "--json"]
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err
+    assert "no time overlap" in err and "times of day without a date: give start_time (--start-time)" in err
+    assert cli.main(args + ["--start-time", "2024-06-01"]) == 0
+    run = json.loads(capsys.readouterr().out)["runs"][0]
+    assert run["n"] == 3000 and run["sources"]["tested"]["stamp_form"] == "time-of-day"

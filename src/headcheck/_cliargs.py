@@ -25,6 +25,7 @@ READER_OPTIONS = {
     "reference_sentence": ("reference", "sentence"),
     "time_column": ("both", "time_column"),
     "date_column": ("both", "date_column"),
+    "start_time": ("both", "start_time"),
 }
 
 

@@ -789,6 +789,8 @@ def _add_analyze(sub):
     g.add_argument("--time-column", metavar="NAME", help="time column of both CSV files (default: found by name)")
     g.add_argument("--date-column", metavar="NAME", help="date column of both CSV files, when date and time "
                                                          "are separate")
+    g.add_argument("--start-time", metavar="T", help="date of logs stamped with a time of day alone "
+                   "(hh:mm:ss, dated on T's day, ISO 8601 or epoch s; default 1970-01-01)")
     g.add_argument("--unit-in", choices=_UNITS,
                    help="unit of the headings in CSV/Parquet files (default deg; NMEA is always deg)")
     g = q.add_argument_group("reference and norm (without a campaign file; in --units)")

@@ -290,7 +290,10 @@ class _Geometry:
         if self.hi < self.lo + tol * 2 or (tt1 < tr[0] - tol) or (tr[-1] < tt0 - tol):
             raise InputError(f"{tested.path} vs {reference.path}",
                              f"no time overlap: tested {tt0:.3f}..{tt1:.3f} s, reference {tr[0]:.3f}..{tr[-1]:.3f} s"
-                             + (f" (after applied offset {applied:+.3f} s)" if applied else ""))
+                             + (f" (after applied offset {applied:+.3f} s)" if applied else "")
+                             + "".join(f"; the {role} log's stamps are times of day without a date: give start_time "
+                                       "(--start-time)" for role, lg in (("tested", tested), ("reference", reference))
+                                       if str(getattr(lg, "stamp_form", "") or "").startswith("time-of-day")))
         if self.slow_is_tested:
             self.ts, self.hs, self.tf, self.hf = tt, ht, tr, reference.heading
             self.shift_s, self.shift_f = shift, 0.0

@@ -449,7 +449,10 @@ def _to_seconds(start_time, path=None) -> float:
     if isinstance(start_time, (int, float, np.floating, np.integer)):
         return float(start_time)
     if isinstance(start_time, str):
-        b = np.frombuffer(start_time.strip().encode(), dtype=np.uint8)
+        text = start_time.strip()
+        if len(text) == 10 and text[4] == "-" and text[7] == "-":  # a date alone: its midnight (UTC)
+            text += "T00:00:00"
+        b = np.frombuffer(text.encode(), dtype=np.uint8)
         t, ok = parse_iso(b, np.array([0]), np.array([b.size]))
         if ok[0]:
             return float(t[0])

@@ -580,8 +580,9 @@ MIDNIGHT_DROP_S = 43200.0
 class TimeOfDay:
     """Dates stamps that are times of day (seconds 0 .. 86400, :attr:`StampForm.time_of_day`),
     call after call (chunks of one log): each fall of more than :data:`MIDNIGHT_DROP_S` from the
-    previous stamp passes midnight and adds a day; the first stamp's day is the one that puts it
-    nearest ``start_time`` (POSIX seconds), or 1970-01-01 without one. NaN stamps stay NaN and
+    previous stamp passes midnight and adds a day; the first stamp's day is ``start_time``'s
+    (POSIX seconds) when it is a midnight (a date given alone), else the day that puts the first
+    stamp nearest ``start_time`` (an instant), or 1970-01-01 without one. NaN stamps stay NaN and
     are skipped by the comparison.
 
     Examples
@@ -590,6 +591,8 @@ class TimeOfDay:
     array([86399.5, 86400.5, 86401. ])
     >>> TimeOfDay(1717286000.0).dated(np.array([86000.0]))  # 2024-06-01 23:53:20 UTC
     array([1.717286e+09])
+    >>> TimeOfDay(1717200000.0).dated(np.array([86340.0]))  # the date 2024-06-01: 23:59:00 that day
+    array([1.71728634e+09])
     """
 
     def __init__(self, start_time: float | None = None):
@@ -606,7 +609,12 @@ class TimeOfDay:
         v = tod[fin]
         if self.day0 is None:
             s = self.start_time
-            self.day0 = 0.0 if s is None else 86400.0 * math.floor((s - v[0] + MIDNIGHT_DROP_S) / 86400.0)
+            if s is None:
+                self.day0 = 0.0
+            elif s % 86400.0 == 0.0:  # a date (its midnight): the first stamp's day
+                self.day0 = float(s)
+            else:  # an instant: the day that puts the first stamp nearest it
+                self.day0 = 86400.0 * math.floor((s - v[0] + MIDNIGHT_DROP_S) / 86400.0)
         prev = np.concatenate([[self.last if math.isfinite(self.last) else v[0]], v[:-1]])
         days = self.days + np.cumsum(v < prev - MIDNIGHT_DROP_S)
         out = np.full(tod.shape, np.nan)
