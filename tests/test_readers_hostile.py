@@ -227,6 +227,11 @@ def test_lines_ended_by_cr_alone(tmp_path, wrap):
     mixed = tmp_path / "mixed.csv"
     mixed.write_bytes(text.replace(b"time,heading", b"time,heading\r", 1))  # header ends in CRLF
     assert read_heading(mixed).line_endings is None
+    lf_header = tmp_path / "lfhead.csv"  # a header ended by LF, the rows by CR alone
+    lf_header.write_bytes(pack(b"time,heading\n" + text.split(b"\n", 1)[1].replace(b"\n", b"\r")))
+    lh = read_heading(lf_header)
+    assert lh.line_endings == "CR" and lh.first_bad == {"malformed": [101]} and lh.n == 499
+    np.testing.assert_array_equal(lh.t, t[keep])
 
 
 def test_broken_utf16_is_refused(tmp_path):

@@ -126,8 +126,8 @@ class Source:
 
     ``compression`` is None, "gzip", "bz2" or "xz"; ``encoding`` is None (UTF-8 or ASCII
     without a BOM), "utf-8-sig", "utf-16-le" or "utf-16-be"; ``line_endings`` is None, or "CR"
-    when the lines end in a carriage return alone (classic Mac OS): each CR is then read as a
-    newline. ``head`` holds the first :data:`HEAD_BYTES` of the UTF-8 text (after decompression,
+    when the lines end in a carriage return alone (classic Mac OS; the head holds more lone CRs
+    than newlines): each CR is then read as a newline (a CRLF among them gives a blank line). ``head`` holds the first :data:`HEAD_BYTES` of the UTF-8 text (after decompression,
     without the BOM, CR made newline).
     """
 
@@ -296,8 +296,9 @@ def open_source(path) -> Source:
             raise InputError(path, f"binary data (byte 0x{int(b[k]):02x} at offset {k}), not a text log"
                              + (f" (after {compression} decompression)" if compression else ""))
     line_endings = None
-    if b"\r" in raw and b"\n" not in raw and not raw.startswith(b"PAR1"):  # lines that end in CR alone
-        line_endings, raw = "CR", raw.replace(b"\r", b"\n")
+    if b"\r" in raw and not raw.startswith(b"PAR1"):  # lines that end in CR alone: more lone CRs than LFs
+        if raw.count(b"\r") - raw.count(b"\r\n") > raw.count(b"\n"):
+            line_endings, raw = "CR", raw.replace(b"\r", b"\n")
     return Source(path=path, size=int(st.st_size), head=raw, compression=compression, encoding=encoding,
                   line_endings=line_endings)
 
