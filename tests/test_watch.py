@@ -195,6 +195,23 @@ def test_line_parser_csv_keeps_the_header(tmp_path):
     assert d["lines"] == 4 and d["used"] == 3 and _accounting_holds(d)
 
 
+def test_line_parser_dates_times_of_day_across_batches_and_midnight(tmp_path):
+    """Live CSV batches stamped with a time of day: dated on --start-time's day, midnight passed
+    between two batches adds a day (the dating is carried from batch to batch), and epoch ms in a
+    later batch keep the unit the first batch decided."""
+    p = W.LineParser("tested", {"start_time": "2024-06-01"}, str(tmp_path))
+    day = 1717200000.0  # 2024-06-01 00:00 UTC
+    p.feed(b"time,heading\n23:59:59.0,10.0\n23:59:59.5,10.1\n")
+    assert p.parse()[0].tolist() == [day + 86399.0, day + 86399.5]
+    p.feed(b"00:00:00.0,10.2\n00:00:00.5,10.3\n")
+    assert p.parse()[0].tolist() == [day + 86400.0, day + 86400.5]
+    q = W.LineParser("reference", {}, str(tmp_path))
+    q.feed(b"time,heading\n1717200000000,10.0\n1717200000100,10.1\n")
+    assert q.parse()[0].tolist() == [1717200000.0, 1717200000.1]
+    q.feed(b"1717200000200,10.2\n")  # (one stamp: its unit is the first batch's)
+    assert q.parse()[0].tolist() == [1717200000.2]
+
+
 def test_config_refuses_a_shared_udp_port_without_sentences():
     with pytest.raises(W.InputError, match="sentence"):
         W.watch(_cfg("udp:0", "udp:0", until_s=0.1))

@@ -44,7 +44,7 @@ UPDATE_S = 10.0
 READ_BYTES = 4 << 20
 #: Reader options the line parser passes to the readers.
 _READER_KEYS = ("format", "time_column", "heading_column", "unit", "sentence", "allow_missing_checksum",
-                "date_column", "time_format", "talker", "decimal")
+                "date_column", "time_format", "talker", "decimal", "start_time")
 
 
 # --------------------------------------------------------------------------- sources
@@ -977,6 +977,8 @@ def add_parser(subparsers):
         g.add_argument(f"--{ch}-format", choices=("auto", "nmea", "csv"), help=f"format of the {ch} log (default auto)")
     g.add_argument("--time-column", metavar="NAME", help="time column of CSV logs")
     g.add_argument("--unit-in", metavar="U", help="unit of CSV heading columns (default deg)")
+    g.add_argument("--start-time", metavar="T", help="date of logs stamped with a time of day alone (hh:mm:ss; "
+                   "ISO 8601 or epoch s; default 1970-01-01)")
     g.add_argument("--from-end", action="store_true", help="start at the end of the files (only new data)")
     g.add_argument("--udp-host", default="", help="address to listen on for udp:PORT (default all)")
     g = q.add_argument_group("reference and norm (in --units)")
@@ -1024,7 +1026,7 @@ def config_from_args(args) -> WatchConfig:
     def kw(ch):
         d = {"sentence": getattr(args, f"{ch}_sentence", None), "heading_column": getattr(args, f"{ch}_column", None),
              "format": getattr(args, f"{ch}_format", None), "time_column": getattr(args, "time_column", None),
-             "unit": getattr(args, "unit_in", None)}
+             "unit": getattr(args, "unit_in", None), "start_time": getattr(args, "start_time", None)}
         return {k: v for k, v in d.items() if v is not None}
 
     if args.until is not None and not (math.isfinite(args.until) and args.until > 0):
