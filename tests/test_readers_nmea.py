@@ -624,6 +624,8 @@ def test_serial_terminal_stamps_in_brackets(tmp_path, form):
         bracketed.append(f"[{stamp}]{' ' if i % 2 else ''}{s}")
     a = read_nmea(write(tmp_path, "plain.nmea", plain))
     b = read_nmea(write(tmp_path, "br.nmea", bracketed))
+    day = 0.0 if form == "tod" else dt.datetime(2024, 6, 1, tzinfo=dt.timezone.utc).timestamp()
+    np.testing.assert_allclose(b.t, day + 43200.0 + 0.1 * np.arange(n), rtol=0, atol=1e-6)  # (12:00:00.000 on)
     assert b.n == n and b.stamp_form == a.stamp_form and accounted(b)
     np.testing.assert_array_equal(b.t, a.t)
     np.testing.assert_array_equal(b.heading, a.heading)

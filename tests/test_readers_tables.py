@@ -539,6 +539,8 @@ def test_single_blank_tables_take_the_fixed_layout_path_and_fall_back(tmp_path):
     comma = tmp_path / "c.csv"
     comma.write_text("time,heading\n" + "\n".join(r.replace(" ", ",") for r in rows) + "\n")
     want = read_heading(comma)
+    np.testing.assert_array_equal(want.t, [float(f"{a:.2f}") for a in t])  # (Python's float of the text)
+    np.testing.assert_array_equal(want.heading, [float(f"{b:06.2f}") for b in h])
     for k, text in enumerate([rows, rows[:3000] + [rows[3000].replace(" ", "  ")] + rows[3001:]]):
         p = tmp_path / f"s{k}.txt"
         p.write_text("time heading\n" + "\n".join(text) + "\n")

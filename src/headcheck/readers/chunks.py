@@ -60,7 +60,6 @@ class HeadingChunks:
         # of the previous part of the same log (``time_of_day``: a TimeOfDay, shared)
         self.time_of_day = time_of_day if time_of_day is not None else \
             TimeOfDay(None if start_time is None else _to_seconds(start_time, self.path))
-        self._tod_seen = False
 
     def __iter__(self):
         if self.format == "nmea":
@@ -131,7 +130,7 @@ class HeadingChunks:
             decimal = acc.n_iso == 0 and (scan.form is None or scan.form.name == "epoch")
             t = self._seconds(t[~nan], decimal)
             if scan.form is not None and scan.form.time_of_day:
-                t, self._tod_seen = self.time_of_day.dated(t), True
+                t = self.time_of_day.dated(t)
             t, h, prev_max = self._emit(t, h[~nan], ln[~nan], prev_max)
             if t.size:
                 yield t, h
@@ -187,7 +186,7 @@ class HeadingChunks:
                                            time_format=self.kw["time_format"], path=self.path)
             t = self._seconds(t[keep], basis == "seconds", tname)
             if basis.startswith("time-of-day"):
-                t, self._tod_seen = self.time_of_day.dated(t), True
+                t = self.time_of_day.dated(t)
             t, h, prev_max = self._emit(t, h[keep], lineno[keep], prev_max)
             if t.size:
                 yield t, h
@@ -198,7 +197,7 @@ class HeadingChunks:
                           source=self.source, lines=self.lines, rejected=rej, first_bad=first,
                           skipped=_clean_counts(self.skipped), address=self.address, time_basis="stream",
                           stamp_form=getattr(self._unit, "name", None) or
-                          ("time-of-day" if self._tod_seen else None),
+                          ("time-of-day" if self.time_of_day.day0 is not None else None),
                           header_line=self.header_line, unit=self.unit, **self._src.describe())
 
     def to_dict(self) -> dict:

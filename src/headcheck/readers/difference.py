@@ -12,7 +12,7 @@ from ..angles import to_deg, unit_factor, wrap180
 from ..errors import InputError
 from ._source import TRANSFORMS, detect_format
 from ._tally import Code, _check_repair, _clean_counts, _order_repair
-from .stamps import TimeOfDay, in_seconds
+from .stamps import in_seconds
 from .table import TIME_NAMES, column_values, pick_column, read_table, stated_unit, unit_from_name
 
 __all__ = ["DifferenceLog", "read_difference"]
@@ -159,13 +159,12 @@ def read_difference(path, *, column=None, time_column=None, unit=None, format="a
     keep = reason == 0
     x = x[keep]
     if t is not None:
-        t = t[keep]
-        if basis.startswith("time-of-day"):  # (only the steps matter here: dated 1970-01-01)
-            t = TimeOfDay().dated(t)
+        # numeric stamps in another unit (epoch ms, datenum, ...); times of day dated 1970-01-01
+        # (only the steps matter here)
+        t, _ = in_seconds(t[keep], basis, tname, path)
         k2, _ = _order_repair(t, lineno[keep], tally)
         _check_repair(path, t.size, int((~k2).sum()), tally)
         t, x = t[k2], x[k2]
-        t, _ = in_seconds(t, basis, tname, path)  # (numeric stamps in epoch ms, datenum, ...)
     if x.size == 0:
         rej, _ = tally.result()
         raise InputError(path, f"no valid sample in column {xname!r} (rejected: {rej or 'none'})")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from ._tally import Reason, _clean_counts
+from ._tally import Reason, _clean_counts, _order_repair
 from .navigation import NavigationSeries
 from .stamps import in_seconds
 from .table import TIME_NAMES, column_values, pair_date_column, pick_column, read_table
@@ -63,14 +63,10 @@ def read_navigation_table(path, *, time_column, date_column=None, lat_column=Non
     tally.add(Reason.BAD_TIME, lineno[~tok & ~tempty])
     keep = tok.copy()
     order = np.flatnonzero(keep)
-    t = t[order]
-    # time order: drop repeated and backward times (counted), keep the first of each
-    run_max = np.maximum.accumulate(t) if t.size else t
-    prev = np.concatenate([[-np.inf], run_max[:-1]])
-    dup, back = t == prev, t < prev
-    tally.add(Reason.DUPLICATE_TIME, np.asarray(lineno[keep])[dup])
-    tally.add(Reason.BACKWARD_TIME, np.asarray(lineno[keep])[back])
-    good = ~(dup | back)
+    # numeric stamps in another unit (epoch ms, datenum, ...), times of day dated 1970-01-01; then
+    # the readers' time-order rule: repeated and backward times dropped (counted)
+    t, _ = in_seconds(t[order], basis, tname, path)
+    good, _ = _order_repair(t, np.asarray(lineno[keep]), tally)
     rows = order[good]
     if rows.size == 0:
         raise InputError(path, f"no row with a valid time in column {tname!r} (rejected: {tally.result()[0] or 'none'})")
@@ -95,6 +91,5 @@ def read_navigation_table(path, *, time_column, date_column=None, lat_column=Non
         sources[q] = str(name)
     rej, _ = tally.result()
     rejected.update(rej)
-    t, _ = in_seconds(t[good], basis, tname, path)  # (numeric stamps in epoch ms, datenum, ...)
-    return NavigationSeries(t=np.ascontiguousarray(t), sources=sources, lines={"table": int(rows.size)},
+    return NavigationSeries(t=np.ascontiguousarray(t[good]), sources=sources, lines={"table": int(rows.size)},
                             rejected=_clean_counts(rejected), path=path, **out)

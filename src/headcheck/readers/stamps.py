@@ -561,11 +561,17 @@ def numeric_time_unit(t, name=None, path=None) -> TimeUnit | None:
     return None
 
 
-def in_seconds(t, basis: str, name=None, path=None) -> tuple[np.ndarray, str]:
-    """``(t, basis)`` with numeric stamps (``basis`` "seconds" or "epoch") in POSIX seconds, by
-    :func:`numeric_time_unit` of the whole column: the basis becomes the unit's name (``epoch_ms``,
-    ``datenum``, ...). Other bases are returned as they are."""
-    if basis not in ("seconds", "epoch") or t is None:
+def in_seconds(t, basis: str, name=None, path=None, start_time: float | None = None) -> tuple[np.ndarray, str]:
+    """``(t, basis)`` of a whole column of stamps (in file order) in POSIX seconds, the readers'
+    one step for it: numeric stamps (``basis`` "seconds" or "epoch") by :func:`numeric_time_unit`,
+    the basis becoming the unit's name (``epoch_ms``, ``datenum``, ...); times of day (``basis``
+    "time-of-day...") dated by :class:`TimeOfDay` from ``start_time`` (POSIX seconds). Other
+    bases are returned as they are. Both are monotone, so it may come before the order repair."""
+    if t is None:
+        return t, basis
+    if basis.startswith("time-of-day"):
+        return TimeOfDay(start_time).dated(t), basis
+    if basis not in ("seconds", "epoch"):
         return t, basis
     tu = numeric_time_unit(t, name, path)
     return (t, basis) if tu is None else (tu.to_seconds(t), tu.name)

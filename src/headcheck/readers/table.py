@@ -19,7 +19,7 @@ from . import _pool
 from ._log import HeadingLog
 from ._source import HEAD_BYTES, Source, _open_fd, open_source, pread_into
 from ._tally import Code, LineRange, Reason, Tally, _clean_counts, _repair_order
-from .stamps import TimeOfDay, in_seconds
+from .stamps import in_seconds
 from .jsonl import read_json_frame
 from .parquet import read_parquet_frame
 
@@ -879,13 +879,12 @@ def _table_log(path, tab: TableData, format, time_column, date_column, heading_c
     else:
         t, h, ln = t[keep], h[keep], lineno[keep]
     del keep
-    if basis.startswith("time-of-day"):  # dated (start_time's day), midnights passed added
-        t = TimeOfDay(None if start_time is None else _to_seconds(start_time, path)).dated(t)
+    # numeric stamps in another unit (epoch ms, datenum, ...), times of day dated (start_time's day)
+    t, basis = in_seconds(t, basis, tname, path, None if start_time is None else _to_seconds(start_time, path))
     t, h = _repair_order(path, t, h, ln, tally)
     if t.size == 0:
         rej, _ = tally.result()
         raise InputError(path, f"no valid sample in column {hname!r} (rejected: {rej or 'none'})")
-    t, basis = in_seconds(t, basis, tname, path)  # numeric stamps in another unit (epoch ms, datenum, ...)
     rej, first = tally.result()
     return HeadingLog(path=path, t=np.ascontiguousarray(t, dtype=np.float64), heading=_wrap360(h),
                       format=format, source=str(hname), lines=int(tab.lines), rejected=rej,
